@@ -1,0 +1,163 @@
+"""Core benchmarks (``skillplan bench core``): batching and solver overhead.
+
+Each figure is measured in one run on this machine; ratios compare the two
+implementations on identical inputs.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from skillplan.distributions import Gaussian
+from skillplan.planning import Problem
+from skillplan.propagation import (
+    Dynamics,
+    GaussianBelief,
+    LinearDynamics,
+    MeanOnly,
+    UnscentedTransform,
+    rollout,
+)
+from skillplan.solvers import MPPI
+
+
+class DragPointMass(Dynamics):
+    """6-D planar point mass (p, v, a) with quadratic drag: a smooth nonlinear test system."""
+
+    state_dim, action_dim = 6, 2
+
+    def __init__(self, dt: float = 0.05, drag: float = 0.3, noise: float = 1e-4) -> None:
+        self.dt, self.drag, self.noise = dt, drag, noise
+
+    def __call__(self, x: Tensor, u: Tensor) -> Tensor:
+        p, v = x[..., 0:2], x[..., 2:4]
+        a = u - self.drag * v * v.norm(dim=-1, keepdim=True)
+        return torch.cat([p + self.dt * v, v + self.dt * a, a], -1)
+
+    def process_noise(self, x: Tensor, u: Tensor) -> Tensor:
+        eye = torch.eye(6, dtype=x.dtype, device=x.device)
+        return (self.noise * eye).expand(*x.shape, 6)
+
+
+def _median_time(fn: Callable[[], Any], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def bench_unscented_rollout(
+    batch: int = 500, horizon: int = 100, loop_samples: int | None = None, seed: int = 0
+) -> dict[str, Any]:
+    """Batched UT rollout of ``[B, T, 2]`` actions vs a Python loop over the ``B`` sequences.
+
+    The loop runs the very same ``rollout`` on one sequence at a time (same
+    arithmetic, batch size 1); ``loop_samples`` limits how many it runs (the
+    per-sequence time is then scaled to ``B``, and the report says so).
+    """
+    gen = torch.Generator().manual_seed(seed)
+    dyn = DragPointMass()
+    dtype = torch.float64
+    belief0 = GaussianBelief.from_covariance(
+        torch.zeros(6, dtype=dtype), 0.01 * torch.eye(6, dtype=dtype)
+    )
+    actions = torch.randn(batch, horizon, 2, generator=gen, dtype=dtype)
+    ut = UnscentedTransform(2.0)
+    with torch.no_grad():
+        batched_s = _median_time(lambda: rollout(belief0, actions, dyn, ut), 3)
+        n_loop = batch if loop_samples is None else min(loop_samples, batch)
+        start = time.perf_counter()
+        looped = [rollout(belief0, actions[b], dyn, ut).means[-1] for b in range(n_loop)]
+        loop_s = (time.perf_counter() - start) * batch / n_loop
+        batched = rollout(belief0, actions[:n_loop], dyn, ut).means[:, -1]
+        max_diff = float((torch.stack(looped) - batched).abs().max())
+    return {
+        "batch": batch,
+        "horizon": horizon,
+        "state_dim": 6,
+        "batched_s": batched_s,
+        "loop_s": loop_s,
+        "loop_sequences_timed": n_loop,
+        "speedup": loop_s / batched_s,
+        "max_abs_difference": max_diff,
+    }
+
+
+def _lq_system(dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    dt = 0.1
+    A = torch.tensor([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=dtype)
+    B = torch.tensor([[0, 0], [0, 0], [dt, 0], [0, dt]], dtype=dtype)
+    Q = torch.diag(torch.tensor([1.0, 1.0, 0.1, 0.1], dtype=dtype))
+    R = 0.01 * torch.eye(2, dtype=dtype)
+    x0 = torch.tensor([1.0, -1.0, 0.0, 0.0], dtype=dtype)
+    return A, B, Q, R, x0
+
+
+def bench_mppi_iteration(
+    num_samples: int = 500, horizon: int = 15, repeats: int = 20, seed: int = 0
+) -> dict[str, Any]:
+    """One MPPI iteration, ours vs ``pytorch_mppi``, on the same linear-quadratic problem.
+
+    Running cost ``x^T Q x + u^T R u`` over ``T`` steps plus the terminal
+    ``x_T^T Q x_T``; ours expresses the terminal term as the I-projection
+    cross-entropy to a Gaussian goal at the origin with covariance ``Q^-1 / 2``
+    (equal up to a constant) under mean-only propagation.
+    """
+    dtype = torch.float32
+    A, B, Q, R, x0 = _lq_system(dtype)
+    dyn = LinearDynamics(A, B)
+
+    def running_cost(x: Tensor, u: Tensor) -> Tensor:
+        return (x @ Q * x).sum(-1) + (u @ R * u).sum(-1)
+
+    goal = Gaussian(torch.zeros(4, dtype=dtype), covariance_matrix=torch.linalg.inv(2 * Q))
+    belief0 = GaussianBelief(x0, 1e-3 * torch.eye(4, dtype=dtype))
+    problem = Problem(dyn, belief0, goal, horizon, running_cost=running_cost, propagator=MeanOnly())
+    ours = MPPI(num_samples=num_samples, iterations=1, init_variance=0.25, final_variance=None)
+    ours_s = _median_time(lambda: ours.solve(problem, seed=seed), repeats)
+    result: dict[str, Any] = {"num_samples": num_samples, "horizon": horizon, "ours_s": ours_s}
+    try:
+        import pytorch_mppi
+    except ImportError:
+        result["pytorch_mppi"] = "not installed (pip install pytorch-mppi)"
+        return result
+    torch.manual_seed(seed)
+    ctrl = pytorch_mppi.MPPI(
+        lambda x, u: dyn(x, u),
+        lambda x, u: running_cost(x, u),
+        4,
+        0.25 * torch.eye(2, dtype=dtype),
+        num_samples=num_samples,
+        horizon=horizon,
+        lambda_=1.0,
+        terminal_state_cost=lambda states, actions: (states[0, :, -1] @ Q * states[0, :, -1]).sum(
+            -1
+        ),
+    )
+    theirs_s = _median_time(lambda: ctrl.command(x0), repeats)
+    result.update({"pytorch_mppi_s": theirs_s, "ratio_theirs_over_ours": theirs_s / ours_s})
+    return result
+
+
+def bench_core(quick: bool = False, seed: int = 0) -> dict[str, Any]:
+    """Both core benchmarks; ``quick`` shrinks them for smoke tests."""
+    if quick:
+        ut = bench_unscented_rollout(batch=20, horizon=10, loop_samples=5, seed=seed)
+        mppi = bench_mppi_iteration(num_samples=50, horizon=5, repeats=2, seed=seed)
+    else:
+        ut = bench_unscented_rollout(seed=seed)
+        mppi = bench_mppi_iteration(seed=seed)
+    return {
+        "unscented_rollout": ut,
+        "mppi_iteration": mppi,
+        "seed": seed,
+        "threads": torch.get_num_threads(),
+    }

@@ -1,0 +1,368 @@
+"""Belief propagation: unscented transform, belief rollouts, Monte Carlo chaining.
+
+The unscented transform (paper Sec. 6.1) pushes sigma points of a Gaussian belief
+through noise-free dynamics and refits a Gaussian, adding the process noise
+``R_t`` (paper eq. 20e). Everything is batched over leading dimensions: a batch of
+``B`` candidate action sequences ``[B, T, m]`` propagates in one pass per time step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import torch
+from torch import Tensor
+from torch.distributions import Distribution, constraints
+
+from skillplan._validation import check_event_vector, check_finite
+from skillplan.distributions import Gaussian
+from skillplan.distributions.gaussian import sigma_points
+from skillplan.losses import register_cross_entropy
+
+
+class Dynamics:
+    """Discrete-time dynamics ``x_{t+1} = f(x_t, u_t) + w_t``, ``w_t ~ N(0, R(x_t, u_t))``.
+
+    Subclasses implement :meth:`__call__` (noise-free, batched ``[..., n]``,
+    ``[..., m]`` -> ``[..., n]``) and optionally :meth:`process_noise`
+    (state-dependent allowed). :meth:`sample_step` draws the stochastic step.
+    """
+
+    state_dim: int
+    action_dim: int
+
+    def __call__(self, x: Tensor, u: Tensor) -> Tensor:
+        raise NotImplementedError
+
+    def process_noise(self, x: Tensor, u: Tensor) -> Tensor | None:
+        """Covariance ``R(x, u)`` ``[..., n, n]``, or ``None`` for noise-free dynamics."""
+        return None
+
+    def sample_step(self, x: Tensor, u: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """One stochastic step ``f(x, u) + chol(R(x, u)) eps``, ``[..., n]``."""
+        nxt = self(x, u)
+        cov = self.process_noise(x, u)
+        if cov is None:
+            return nxt
+        eps = torch.randn(nxt.shape, generator=generator, dtype=nxt.dtype, device=nxt.device)
+        return nxt + (torch.linalg.cholesky(cov) @ eps.unsqueeze(-1)).squeeze(-1)
+
+
+class LinearDynamics(Dynamics):
+    """``x' = A x + B u + w``, ``w ~ N(0, noise)`` (tests, benchmarks, double integrators)."""
+
+    def __init__(self, A: Tensor, B: Tensor, noise: Tensor | None = None) -> None:
+        check_finite("A", A)
+        check_finite("B", B)
+        if A.dim() != 2 or A.shape[0] != A.shape[1] or B.dim() != 2 or B.shape[0] != A.shape[0]:
+            raise ValueError(
+                f"A must be [n, n] and B [n, m], got {tuple(A.shape)}, {tuple(B.shape)}"
+            )
+        self.A, self.B, self.noise = A, B, noise
+        self.state_dim, self.action_dim = B.shape
+
+    def __call__(self, x: Tensor, u: Tensor) -> Tensor:
+        return x @ self.A.mT + u @ self.B.mT
+
+    def process_noise(self, x: Tensor, u: Tensor) -> Tensor | None:
+        return None if self.noise is None else self.noise.expand(*x.shape, x.shape[-1])
+
+
+class GaussianBelief(Gaussian):
+    """Gaussian belief ``N(mean, L L^T)`` given by its Cholesky factor ``scale_tril``.
+
+    Args:
+        mean: ``[..., n]``.
+        scale_tril: ``[..., n, n]`` lower triangular, positive diagonal.
+    """
+
+    def __init__(self, mean: Tensor, scale_tril: Tensor, validate_args: bool | None = None) -> None:
+        super().__init__(mean, scale_tril=scale_tril, validate_args=validate_args)
+
+    @classmethod
+    def from_covariance(cls, mean: Tensor, covariance: Tensor) -> GaussianBelief:
+        """Belief from a covariance matrix (validated, then factorised)."""
+        g = Gaussian(mean, covariance)
+        return cls(mean, g.scale_tril, validate_args=False)
+
+
+class ParticleBelief(Distribution):
+    """Weighted particle belief ``sum_s w_s delta(x - x_s)``.
+
+    Args:
+        samples: ``[..., S, n]``.
+        log_weights: optional unnormalised ``[..., S]`` (uniform by default).
+    """
+
+    arg_constraints: dict[str, constraints.Constraint] = {}
+    support = constraints.real_vector
+    support_is_finite = True
+
+    def __init__(self, samples: Tensor, log_weights: Tensor | None = None) -> None:
+        check_event_vector("samples", samples)
+        if samples.dim() < 2:
+            raise ValueError(f"samples must be [..., S, n], got {tuple(samples.shape)}")
+        if log_weights is None:
+            log_weights = samples.new_zeros(samples.shape[:-1])
+        elif log_weights.shape != samples.shape[:-1]:
+            raise ValueError(f"log_weights {tuple(log_weights.shape)} do not match samples")
+        self.samples = samples
+        self.log_weights = log_weights.log_softmax(-1)
+        super().__init__(samples.shape[:-2], samples.shape[-1:], validate_args=False)
+
+    @property
+    def weights(self) -> Tensor:
+        return self.log_weights.exp()
+
+    @property
+    def mean(self) -> Tensor:
+        return (self.weights.unsqueeze(-1) * self.samples).sum(-2)
+
+    @property
+    def covariance_matrix(self) -> Tensor:
+        d = self.samples - self.mean.unsqueeze(-2)
+        return (self.weights[..., None, None] * d.unsqueeze(-1) * d.unsqueeze(-2)).sum(-3)
+
+    def sample(self, sample_shape: torch.Size | tuple[int, ...] = torch.Size()) -> Tensor:
+        """Resample particles by weight, ``[*sample_shape, ..., n]``."""
+        shape = torch.Size(sample_shape)
+        num = max(1, shape.numel())
+        flat_w = self.weights.reshape(-1, self.weights.shape[-1])
+        idx = torch.multinomial(flat_w, num, replacement=True)  # [B, num]
+        flat_x = self.samples.reshape(-1, *self.samples.shape[-2:])
+        picked = flat_x.gather(1, idx.unsqueeze(-1).expand(*idx.shape, flat_x.shape[-1]))
+        picked = picked.reshape(*self.batch_shape, num, self.event_shape[0]).movedim(-2, 0)
+        return picked.reshape(*shape, *self.batch_shape, self.event_shape[0])
+
+
+@register_cross_entropy(ParticleBelief, Distribution)
+def _ce_particles(a: ParticleBelief, b: Distribution) -> Tensor:
+    """E_a[-log b] is exact for an empirical belief: the weighted mean over particles."""
+    values = b.log_prob(a.samples.movedim(-2, 0)).movedim(0, -1)  # [..., S]
+    return -(a.weights * values).sum(-1)
+
+
+@dataclass
+class BeliefTrajectory:
+    """Beliefs along a rollout, batched over action sequences.
+
+    Attributes:
+        means: ``[..., T + 1, n]``.
+        scale_trils: ``[..., T + 1, n, n]``.
+        sigma_points: ``[..., T + 1, P, n]`` (the points constraints see).
+        weights: ``[P]`` sigma-point weights.
+    """
+
+    means: Tensor
+    scale_trils: Tensor
+    sigma_points: Tensor
+    weights: Tensor
+
+    @property
+    def covariances(self) -> Tensor:
+        return self.scale_trils @ self.scale_trils.mT
+
+    def belief(self, t: int) -> GaussianBelief:
+        """Belief at step ``t`` (negative indices count from the end)."""
+        return GaussianBelief(self.means[..., t, :], self.scale_trils[..., t, :, :], False)
+
+    @property
+    def terminal(self) -> GaussianBelief:
+        return self.belief(-1)
+
+    def index(self, i: int | Tensor) -> BeliefTrajectory:
+        """Select action-sequence ``i`` from a ``[B, ...]`` batch."""
+        return BeliefTrajectory(
+            self.means[i], self.scale_trils[i], self.sigma_points[i], self.weights
+        )
+
+
+def robust_cholesky(cov: Tensor) -> Tensor:
+    """Cholesky factor of a symmetrised ``[..., n, n]`` covariance, adding jitter if needed."""
+    cov = 0.5 * (cov + cov.mT)
+    L, info = torch.linalg.cholesky_ex(cov)
+    if bool((info != 0).any()):
+        eye = torch.eye(cov.shape[-1], dtype=cov.dtype, device=cov.device)
+        scale = cov.diagonal(dim1=-2, dim2=-1).abs().mean(-1)[..., None, None].clamp_min(1e-12)
+        for exponent in (-9, -7, -5, -3):
+            L, info = torch.linalg.cholesky_ex(cov + (10.0**exponent) * scale * eye)
+            if not bool((info != 0).any()):
+                break
+        else:
+            raise ValueError("propagated covariance is not positive definite (NaN dynamics?)")
+    return L
+
+
+class Propagator(Protocol):
+    """Maps a Gaussian belief, given as ``(mean [..., n], scale_tril [..., n, n])``,
+    through one step of the dynamics; ``points`` are the states constraints see."""
+
+    def points(self, mean: Tensor, scale_tril: Tensor) -> tuple[Tensor, Tensor]: ...
+
+    def propagate(
+        self, mean: Tensor, scale_tril: Tensor, action: Tensor, dynamics: Dynamics
+    ) -> tuple[Tensor, Tensor]: ...
+
+
+class UnscentedTransform:
+    """Unscented belief propagation (paper Sec. 6.1, eq. 20d-e).
+
+    Sigma points ``mean``, ``mean +/- beta L[:, i]`` with weights ``w_0 = 1 - n/beta^2``,
+    ``w_i = 1/(2 beta^2)``: mean and covariance are exact for linear dynamics at
+    every ``beta``. The propagated covariance is taken about the transformed centre
+    point (Julier & Uhlmann's modified form), ``sum_{i>0} w_i (y_i - y_0)(y_i - y_0)^T``,
+    which stays positive semi-definite even when ``w_0 < 0`` (small ``beta``), plus
+    the process noise ``R(mean_t, u_t)``. ``beta`` also places the points collision
+    constraints are applied to (paper Sec. 8.1).
+    """
+
+    def __init__(self, beta: float = 2.0) -> None:
+        if not beta > 0:
+            raise ValueError(f"beta must be positive, got {beta}")
+        self.beta = float(beta)
+
+    def points(self, mean: Tensor, scale_tril: Tensor) -> tuple[Tensor, Tensor]:
+        """Sigma points ``[..., 2n + 1, n]`` and weights ``[2n + 1]``."""
+        return sigma_points(mean, scale_tril, self.beta)
+
+    def sigma_points(self, belief: Gaussian) -> tuple[Tensor, Tensor]:
+        """Sigma points of a :class:`Gaussian` belief (see :meth:`points`)."""
+        return self.points(belief.loc, belief._unbroadcasted_scale_tril)
+
+    def transform(self, points: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean ``[..., d]`` and covariance ``[..., d, d]`` of moved ``points [..., P, d]``."""
+        mean = (weights.unsqueeze(-1) * points).sum(-2)
+        d = points[..., 1:, :] - points[..., :1, :]
+        cov = (weights[1:, None] * d).mT @ d
+        return mean, cov
+
+    def propagate(
+        self, mean: Tensor, scale_tril: Tensor, action: Tensor, dynamics: Dynamics
+    ) -> tuple[Tensor, Tensor]:
+        """One step for ``(mean [..., n], scale_tril [..., n, n])`` under ``action [..., m]``."""
+        points, weights = self.points(mean, scale_tril)
+        moved = dynamics(points, action.unsqueeze(-2))  # [..., P, n]
+        new_mean, cov = self.transform(moved, weights)
+        noise = dynamics.process_noise(mean, action)
+        if noise is not None:
+            cov = cov + noise
+        return new_mean, robust_cholesky(cov)
+
+    def step(self, belief: Gaussian, action: Tensor, dynamics: Dynamics) -> GaussianBelief:
+        """Propagate a :class:`Gaussian` belief one step."""
+        mean, tril = self.propagate(belief.loc, belief._unbroadcasted_scale_tril, action, dynamics)
+        return GaussianBelief(mean, tril, validate_args=False)
+
+
+class MeanOnly:
+    """Noise-free propagation of the mean with the covariance held fixed.
+
+    The deterministic point planner of the paper's Sec. 8.2 and the fixed
+    covariance of Sec. 8.4; its only "sigma point" is the mean.
+    """
+
+    def points(self, mean: Tensor, scale_tril: Tensor) -> tuple[Tensor, Tensor]:
+        return mean.unsqueeze(-2), mean.new_ones(1)
+
+    def propagate(
+        self, mean: Tensor, scale_tril: Tensor, action: Tensor, dynamics: Dynamics
+    ) -> tuple[Tensor, Tensor]:
+        new_mean = dynamics(mean, action)
+        return new_mean, scale_tril.expand(*new_mean.shape, new_mean.shape[-1])
+
+
+def rollout(
+    belief0: Gaussian,
+    actions: Tensor,
+    dynamics: Dynamics,
+    propagator: Propagator | None = None,
+) -> BeliefTrajectory:
+    """Propagate ``belief0`` through ``actions [..., T, m]`` (one batched pass per step).
+
+    Returns:
+        :class:`BeliefTrajectory` with ``T + 1`` beliefs (initial included).
+    """
+    check_finite("actions", actions)
+    if actions.dim() < 2:
+        raise ValueError(f"actions must be [..., T, m], got {tuple(actions.shape)}")
+    propagator = propagator or UnscentedTransform()
+    batch = actions.shape[:-2]
+    n = belief0.event_shape[0]
+    mean = belief0.loc.expand(*batch, n)
+    tril = belief0._unbroadcasted_scale_tril.expand(*batch, n, n)
+    means, trils, points = [mean], [tril], []
+    for t in range(actions.shape[-2]):
+        points.append(propagator.points(mean, tril)[0])
+        mean, tril = propagator.propagate(mean, tril, actions[..., t, :], dynamics)
+        means.append(mean)
+        trils.append(tril)
+    final_points, weights = propagator.points(mean, tril)
+    points.append(final_points)
+    return BeliefTrajectory(
+        torch.stack(means, -2), torch.stack(trils, -3), torch.stack(points, -3), weights
+    )
+
+
+def sample_rollouts(
+    x0: Tensor, actions: Tensor, dynamics: Dynamics, generator: torch.Generator | None = None
+) -> Tensor:
+    """Stochastic rollouts from initial states ``x0 [..., S, n]`` under ``actions [..., T, m]``.
+
+    ``actions`` broadcast over the ``S`` rollouts. Returns states ``[..., S, T + 1, n]``.
+    """
+    check_finite("x0", x0)
+    x, states = x0, [x0]
+    for t in range(actions.shape[-2]):
+        x = dynamics.sample_step(x, actions[..., t, :].unsqueeze(-2), generator)
+        states.append(x)
+    return torch.stack(states, -2)
+
+
+class SkillModel(Protocol):
+    """A learned probabilistic skill-effect model ``x' ~ p(x' | x, params)``."""
+
+    def sample(self, x: Tensor, params: Tensor, generator: torch.Generator | None) -> Tensor: ...
+
+
+def monte_carlo_chain(
+    x0_samples: Tensor,
+    params_seq: Tensor,
+    model: SkillModel,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """Chain particles through a learned model: sample, predict, sample again (Sec. 8.5).
+
+    Args:
+        x0_samples: initial particles ``[..., S, n]``.
+        params_seq: skill parameters per step ``[..., T, p]``, shared by the particles.
+        model: draws one successor per particle, ``sample(x [..., S, n],
+            params [..., 1, p], generator) -> [..., S, n]``.
+
+    Returns:
+        Particles at every step, ``[..., T + 1, S, n]``.
+    """
+    check_finite("x0_samples", x0_samples)
+    check_finite("params_seq", params_seq)
+    x, out = x0_samples, [x0_samples]
+    for t in range(params_seq.shape[-2]):
+        x = model.sample(x, params_seq[..., t, :].unsqueeze(-2), generator)
+        out.append(x)
+    return torch.stack(out, -3)
+
+
+__all__ = [
+    "BeliefTrajectory",
+    "Dynamics",
+    "GaussianBelief",
+    "LinearDynamics",
+    "MeanOnly",
+    "ParticleBelief",
+    "Propagator",
+    "SkillModel",
+    "UnscentedTransform",
+    "monte_carlo_chain",
+    "robust_cholesky",
+    "rollout",
+    "sample_rollouts",
+]
