@@ -48,15 +48,19 @@ def register_cross_entropy(
 
     def decorator(fn: CrossEntropyFn) -> CrossEntropyFn:
         _REGISTRY[type_a, type_b] = fn
-        _dispatch.cache_clear()
+        _dispatch_names.cache_clear()
         return fn
 
     return decorator
 
 
-@cache
 def _dispatch(type_a: type, type_b: type) -> CrossEntropyFn | None:
     """Most specific registered pair: smallest MRO distance, ``a`` before ``b``."""
+    return _dispatch_names(type_a, type_b)
+
+
+@cache
+def _dispatch_names(type_a: Any, type_b: Any) -> CrossEntropyFn | None:
     best: tuple[int, int] | None = None
     found = None
     for (reg_a, reg_b), fn in _REGISTRY.items():
@@ -244,7 +248,7 @@ def _ce_moments_gaussian(a: Distribution, b: Gaussian) -> Tensor | Any:
     Gaussian and mixtures; returns ``NotImplemented`` when ``a`` lacks moments.
     """
     try:
-        mean_a, cov_a = a.mean, a.covariance_matrix
+        mean_a, cov_a = a.mean, a.covariance_matrix  # type: ignore[attr-defined]
     except (NotImplementedError, AttributeError):
         return NotImplemented
     n = b.event_shape[0]

@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 from torch.distributions import Distribution, constraints
 
+from skillplan._types import Shape
 from skillplan._validation import check_event_vector, check_finite
 from skillplan.distributions import Gaussian
 from skillplan.distributions.gaussian import sigma_points
@@ -124,7 +125,7 @@ class ParticleBelief(Distribution):
         d = self.samples - self.mean.unsqueeze(-2)
         return (self.weights[..., None, None] * d.unsqueeze(-1) * d.unsqueeze(-2)).sum(-3)
 
-    def sample(self, sample_shape: torch.Size | tuple[int, ...] = torch.Size()) -> Tensor:
+    def sample(self, sample_shape: Shape = torch.Size()) -> Tensor:
         """Resample particles by weight, ``[*sample_shape, ..., n]``."""
         shape = torch.Size(sample_shape)
         num = max(1, shape.numel())

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 from torch.distributions import Distribution, constraints
 
+from skillplan._types import Shape
 from skillplan._validation import check_event_vector
 
 
@@ -26,7 +27,7 @@ class Dirac(Distribution):
         self.loc = check_event_vector("loc", loc)
         super().__init__(loc.shape[:-1], loc.shape[-1:], validate_args=False)
 
-    def expand(self, batch_shape: torch.Size, _instance: Distribution | None = None) -> Dirac:
+    def expand(self, batch_shape: Shape, _instance: Distribution | None = None) -> Dirac:
         return Dirac(self.loc.expand(*batch_shape, *self.event_shape))
 
     @property
@@ -42,7 +43,7 @@ class Dirac(Distribution):
         n = self.loc.shape[-1]
         return self.loc.new_zeros(*self.loc.shape, n)
 
-    def rsample(self, sample_shape: torch.Size | tuple[int, ...] = torch.Size()) -> Tensor:
+    def rsample(self, sample_shape: Shape = torch.Size()) -> Tensor:
         return self.loc.expand(self._extended_shape(torch.Size(sample_shape)))
 
     def log_prob(self, value: Tensor) -> Tensor:

@@ -8,6 +8,7 @@ import torch
 from torch import Tensor
 from torch.distributions import Distribution, MultivariateNormal
 
+from skillplan._types import Shape
 from skillplan._validation import check_covariance, check_event_vector, check_scale_tril
 
 
@@ -53,7 +54,7 @@ class Gaussian(MultivariateNormal):
         """Sigma points ``[..., 2n + 1, n]`` and weights ``[2n + 1]``; see :func:`sigma_points`."""
         return sigma_points(self.loc, self._unbroadcasted_scale_tril, beta)
 
-    def expand(self, batch_shape: torch.Size, _instance: Distribution | None = None) -> Gaussian:
+    def expand(self, batch_shape: Shape, _instance: Distribution | None = None) -> Gaussian:
         shape = torch.Size(batch_shape)
         n = self.event_shape[0]
         return Gaussian(

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 from torch.distributions import Categorical, Distribution, constraints
 
+from skillplan._types import Shape
 from skillplan._validation import check_covariance, check_event_vector, check_probabilities
 from skillplan.distributions.gaussian import Gaussian
 
@@ -65,7 +66,7 @@ class Mixture(Distribution):
         return bool(getattr(self.components, "support_is_finite", False))
 
     @property
-    def support(self) -> constraints.Constraint:  # type: ignore[override]
+    def support(self) -> constraints.Constraint | None:
         return self.components.support
 
     def _pad(self, value: Tensor) -> Tensor:
@@ -83,7 +84,7 @@ class Mixture(Distribution):
         """Posterior component probabilities p(k | value), ``[..., K]``."""
         return self.component_log_prob(value).softmax(-1)
 
-    def sample(self, sample_shape: torch.Size | tuple[int, ...] = torch.Size()) -> Tensor:
+    def sample(self, sample_shape: Shape = torch.Size()) -> Tensor:
         shape = torch.Size(sample_shape)
         with torch.no_grad():
             log_w = self.log_weights.expand(*self.batch_shape, self.num_components)
@@ -106,7 +107,7 @@ class Mixture(Distribution):
         """Law of total covariance: sum_k w_k (S_k + m_k m_k^T) - m m^T."""
         w = self.weights[..., None, None]  # [..., K, 1, 1]
         means = self.components.mean  # [..., K, n]
-        covs = self.components.covariance_matrix  # [..., K, n, n]
+        covs = self.components.covariance_matrix  # type: ignore[attr-defined]  # [..., K, n, n]
         second = (w * (covs + means.unsqueeze(-1) * means.unsqueeze(-2))).sum(-3)
         mean = self.mean
         return second - mean.unsqueeze(-1) * mean.unsqueeze(-2)
@@ -115,7 +116,7 @@ class Mixture(Distribution):
     def variance(self) -> Tensor:
         return self.covariance_matrix.diagonal(dim1=-2, dim2=-1)
 
-    def expand(self, batch_shape: torch.Size, _instance: Distribution | None = None) -> Mixture:
+    def expand(self, batch_shape: Shape, _instance: Distribution | None = None) -> Mixture:
         k = self.num_components
         comps = self.components.expand(torch.Size((*batch_shape, k)))
         return type(self).from_logits(self.log_weights.expand(*batch_shape, k), comps)
@@ -149,4 +150,5 @@ class GMM(Mixture):
 
     @property
     def covariance_matrices(self) -> Tensor:
+        assert isinstance(self.components, Gaussian)
         return self.components.covariance_matrix

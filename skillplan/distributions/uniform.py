@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 from torch.distributions import Distribution, constraints
 
+from skillplan._types import Shape
 from skillplan._validation import check_event_vector
 
 
@@ -34,7 +35,7 @@ class Uniform(Distribution):
     def support(self) -> constraints.Constraint:
         return constraints.independent(constraints.interval(self.low, self.high), 1)
 
-    def expand(self, batch_shape: torch.Size, _instance: Distribution | None = None) -> Uniform:
+    def expand(self, batch_shape: Shape, _instance: Distribution | None = None) -> Uniform:
         shape = (*batch_shape, *self.event_shape)
         return Uniform(self.low.expand(shape), self.high.expand(shape))
 
@@ -54,7 +55,7 @@ class Uniform(Distribution):
         """Boolean ``[...]``: whether each ``value [..., n]`` lies in the box."""
         return ((value >= self.low) & (value <= self.high)).all(-1)
 
-    def rsample(self, sample_shape: torch.Size | tuple[int, ...] = torch.Size()) -> Tensor:
+    def rsample(self, sample_shape: Shape = torch.Size()) -> Tensor:
         shape = self._extended_shape(torch.Size(sample_shape))
         u = torch.rand(shape, dtype=self.low.dtype, device=self.low.device)
         return self.low + u * (self.high - self.low)

@@ -1,0 +1,50 @@
+"""Command line (``skillplan --help``). No logic of its own: it parses, calls, reports.
+
+One submodule per command group registers its commands on the apps defined
+here. Bad input raises ``ValueError`` inside the library; :func:`main` turns it
+into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from skillplan import __version__
+from skillplan.cli.common import app, bench_app, plan_app
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"skillplan {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Show the version."
+    ),
+) -> None:
+    """Plan robot actions under uncertainty to goal distributions.
+
+    Example: skillplan bench core --quick
+    """
+
+
+# Command modules register themselves on import (keep this list to working commands).
+from skillplan.cli import bench as _bench  # noqa: E402, F401
+
+for _name, _group in (("plan", plan_app), ("bench", bench_app)):
+    if _group.registered_commands:
+        app.add_typer(_group, name=_name)
+
+
+def main() -> None:
+    """Console entry point: ``ValueError`` -> one line on stderr, exit code 2."""
+    try:
+        app()
+    except ValueError as err:
+        typer.echo(f"skillplan: error: {err}", err=True)
+        sys.exit(2)

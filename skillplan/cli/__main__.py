@@ -1,0 +1,5 @@
+"""``python -m skillplan.cli``."""
+
+from skillplan.cli import main
+
+main()

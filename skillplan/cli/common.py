@@ -1,0 +1,62 @@
+"""The Typer apps and the options every command shares."""
+
+from __future__ import annotations
+
+import json
+import random
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import torch
+import typer
+
+from skillplan.io import atomic_write_json
+
+app = typer.Typer(
+    help="Plan robot actions under uncertainty to goal distributions.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+plan_app = typer.Typer(help="Plan one of the paper's analytic tasks.", no_args_is_help=True)
+bench_app = typer.Typer(
+    help="Benchmarks (speed is measured here, never in tests).", no_args_is_help=True
+)
+
+SeedOption = Annotated[int, typer.Option(help="Random seed (recorded in the report).")]
+DeviceOption = Annotated[str, typer.Option(help="Torch device, e.g. cpu or cuda.")]
+JsonOption = Annotated[
+    Path | None, typer.Option("--json", help="Write the machine-readable report here.")
+]
+RerunOption = Annotated[
+    Path | None, typer.Option("--rerun", help="Write a Rerun recording (.rrd) here.")
+]
+FigureOption = Annotated[
+    Path | None, typer.Option("--figure", help="Write a PNG figure here (matplotlib).")
+]
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, NumPy and torch global generators (solvers use their own)."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - trimesh samples from the global RNG
+    torch.manual_seed(seed)
+
+
+def check_device(device: str) -> torch.device:
+    """Parse ``--device``; unknown or unavailable devices are input errors."""
+    try:
+        dev = torch.device(device)
+    except RuntimeError as err:
+        raise ValueError(f"unknown device {device!r}") from err
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda requested but no CUDA device is available")
+    return dev
+
+
+def emit(report: dict[str, Any], json_path: Path | None) -> None:
+    """Print the report and write it atomically to ``json_path`` if given."""
+    if json_path is not None:
+        atomic_write_json(json_path, report)
+    typer.echo(json.dumps(report, indent=2, default=str))

@@ -1,0 +1,26 @@
+"""The paper's analytic tasks (Sec. 8.1-8.4), one module each.
+
+Every task module follows one contract, which ``tests/tasks/check.py`` checks:
+
+- ``Config``: a frozen dataclass whose defaults are the paper's settings
+  (appendix D tables); ``Config.reduced()`` gives a fast setting for tests.
+- ``run(config, *, seed=0, rerun=None, progress=False) -> dict``: plans (and
+  evaluates) the task, returns a JSON-serialisable report with the keys of
+  ``DESIGN.md`` plus ``seed`` and ``config``; ``rerun`` is an ``.rrd`` path.
+  Same seed, same report (wall times aside). Bad input raises ``ValueError``.
+- ``benchmark(quick=False) -> dict``: timings for ``skillplan bench plan``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+TASKS = ("dubins", "ball", "intercept", "arm")
+
+
+def get_task(name: str) -> ModuleType:
+    """Import a task module by registry name."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; expected one of {', '.join(TASKS)}")
+    return importlib.import_module(f"skillplan.tasks.{name}")

@@ -1,0 +1,42 @@
+"""``check_task``: the conformance check every task's tests call (cf. Gymnasium's check_env)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from types import ModuleType
+from typing import Any
+
+TIME_KEYS = ("wall_time_s", "time", "_s_")
+
+
+def _strip_times(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {
+            k: _strip_times(v)
+            for k, v in value.items()
+            if not any(t in k for t in TIME_KEYS) and not k.endswith("_s")
+        }
+    if isinstance(value, list):
+        return [_strip_times(v) for v in value]
+    return value
+
+
+def check_task(module: ModuleType, config: Any, required: tuple[str, ...], seed: int = 0) -> dict:
+    """Run ``module.run(config, seed=seed)`` twice and check the task contract.
+
+    Checks: the config is a dataclass; the report is JSON-serialisable, holds the
+    ``required`` keys, ``seed`` and ``config``; the same seed gives the same report
+    (wall-clock fields excluded). Returns the report for task-specific assertions.
+    """
+    assert dataclasses.is_dataclass(config)
+    report = module.run(config, seed=seed)
+    text = json.dumps(report)
+    missing = [k for k in (*required, "seed", "config", "wall_time_s") if k not in report]
+    assert not missing, f"report lacks {missing}"
+    assert report["seed"] == seed
+    again = module.run(config, seed=seed)
+    assert _strip_times(json.loads(text)) == _strip_times(json.loads(json.dumps(again))), (
+        "same seed gave a different report"
+    )
+    return report

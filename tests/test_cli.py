@@ -1,0 +1,64 @@
+"""The command line: help, version, exit codes, JSON reports."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from typer.testing import CliRunner
+
+from skillplan import __version__
+from skillplan.cli import app
+
+runner = CliRunner()
+
+
+def test_help_and_version():
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    assert "bench" in result.output
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert __version__ in result.output
+
+
+def test_every_command_help_has_an_example():
+    for group in app.registered_groups:
+        for command in group.typer_instance.registered_commands:
+            result = runner.invoke(app, [group.name, command.name or "", "--help"])
+            assert result.exit_code == 0, result.output
+            assert "Example" in result.output, (
+                f"{group.name} {command.name} --help lacks an example"
+            )
+
+
+def test_bench_core_quick_writes_a_report(tmp_path):
+    out = tmp_path / "bench.json"
+    result = runner.invoke(app, ["bench", "core", "--quick", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    report = json.loads(out.read_text())
+    assert report["unscented_rollout"]["max_abs_difference"] == 0.0
+    assert report["seed"] == 0
+
+
+def test_value_errors_exit_2_with_one_line():
+    """Through the real console entry point: one line on stderr, exit code 2."""
+    code = (
+        "import sys; from skillplan.cli import main, common\n"
+        "@common.bench_app.command('boom')\n"
+        "def boom():\n"
+        "    '''Example: boom'''\n"
+        "    raise ValueError('covariance_matrix is not positive definite')\n"
+        "sys.argv = ['skillplan', 'bench', 'boom']\n"
+        "main()\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert lines == ["skillplan: error: covariance_matrix is not positive definite"]
+
+
+def test_unknown_option_is_a_usage_error():
+    result = runner.invoke(app, ["bench", "core", "--no-such-option"])
+    assert result.exit_code == 2

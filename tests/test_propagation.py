@@ -1,0 +1,209 @@
+"""Unscented transform, rollouts and Monte Carlo chaining against independent references."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from filterpy.kalman import JulierSigmaPoints, unscented_transform
+
+from skillplan.propagation import (
+    Dynamics,
+    GaussianBelief,
+    LinearDynamics,
+    MeanOnly,
+    ParticleBelief,
+    UnscentedTransform,
+    monte_carlo_chain,
+    rollout,
+    sample_rollouts,
+)
+
+D = torch.float64
+
+
+def spd(n: int, seed: int, scale: float = 1.0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    a = torch.randn(n, n, generator=g, dtype=D)
+    return scale * (a @ a.T / n + 0.2 * torch.eye(n, dtype=D))
+
+
+class Polar(Dynamics):
+    """A nonlinear map: (r, theta) -> (r cos theta, r sin theta), plus the action."""
+
+    state_dim, action_dim = 2, 2
+
+    def __call__(self, x, u):
+        return (
+            torch.stack([x[..., 0] * torch.cos(x[..., 1]), x[..., 0] * torch.sin(x[..., 1])], -1)
+            + u
+        )
+
+
+class StateNoise(LinearDynamics):
+    """Identity dynamics with noise variance growing with |x|^2 (state-dependent)."""
+
+    def process_noise(self, x, u):
+        var = 0.01 + 0.1 * x.pow(2).sum(-1)
+        return var[..., None, None] * torch.eye(2, dtype=x.dtype)
+
+
+@pytest.mark.parametrize("beta", [0.2, 1.0, 2.0, 3.0])
+def test_unscented_transform_is_exact_for_linear_dynamics(beta):
+    n, m, T = 4, 2, 6
+    g = torch.Generator().manual_seed(1)
+    A = torch.eye(n, dtype=D) + 0.2 * torch.randn(n, n, generator=g, dtype=D)
+    B = torch.randn(n, m, generator=g, dtype=D)
+    R = spd(n, 2, 0.05)
+    dyn = LinearDynamics(A, B, R)
+    mean0 = torch.randn(n, generator=g, dtype=D)
+    S0 = spd(n, 3, 0.1)
+    actions = torch.randn(5, T, m, generator=g, dtype=D)
+    traj = rollout(
+        GaussianBelief.from_covariance(mean0, S0), actions, dyn, UnscentedTransform(beta)
+    )
+    mean, S = mean0.expand(5, n), S0
+    for t in range(T):
+        mean = mean @ A.T + actions[:, t] @ B.T
+        S = A @ S @ A.T + R  # A S A^T + R
+        torch.testing.assert_close(traj.means[:, t + 1], mean, rtol=1e-10, atol=1e-10)
+        torch.testing.assert_close(
+            traj.covariances[:, t + 1], S.expand(5, n, n), rtol=1e-9, atol=1e-10
+        )
+
+
+def test_unscented_step_matches_filterpy_on_a_nonlinear_map():
+    """Julier sigma points with kappa = beta^2 - n are ours: the means agree exactly, and the
+    covariances differ exactly by the centring term: filterpy centres on the weighted mean
+    m, ours on the moved centre point y0 (PSD for any beta): ours = theirs + (m - y0)(m - y0)^T."""
+    beta, n = 2.0, 2
+    mean = torch.tensor([1.0, 0.4], dtype=D)
+    cov = torch.tensor([[0.02, 0.005], [0.005, 0.05]], dtype=D)
+    ut = UnscentedTransform(beta)
+    out = ut.step(GaussianBelief.from_covariance(mean, cov), torch.zeros(2, dtype=D), Polar())
+    pts = JulierSigmaPoints(n, kappa=beta**2 - n)
+    sigmas = pts.sigma_points(mean.numpy(), cov.numpy())
+    moved = np.stack([Polar()(torch.tensor(s), torch.zeros(2, dtype=D)).numpy() for s in sigmas])
+    ref_mean, ref_cov = unscented_transform(moved, pts.Wm, pts.Wc)
+    np.testing.assert_allclose(out.mean.numpy(), ref_mean, rtol=1e-12, atol=1e-12)
+    shift = ref_mean - moved[0]
+    np.testing.assert_allclose(
+        out.covariance_matrix.numpy(), ref_cov + np.outer(shift, shift), rtol=1e-10, atol=1e-14
+    )
+    assert np.abs(out.covariance_matrix.numpy() - ref_cov).max() < 1e-3  # second order
+
+
+def test_unscented_step_close_to_monte_carlo_on_a_nonlinear_map():
+    mean = torch.tensor([1.0, 0.4], dtype=D)
+    cov = torch.tensor([[0.02, 0.005], [0.005, 0.05]], dtype=D)
+    out = UnscentedTransform(2.0).step(
+        GaussianBelief.from_covariance(mean, cov), torch.zeros(2, dtype=D), Polar()
+    )
+    torch.manual_seed(0)
+    x = torch.distributions.MultivariateNormal(mean, cov).sample((400_000,))
+    y = Polar()(x, torch.zeros(2, dtype=D))
+    # MC standard error of the mean ~ 4e-4; the UT is exact to second order here
+    torch.testing.assert_close(out.mean, y.mean(0), atol=3e-3, rtol=0)
+    torch.testing.assert_close(out.covariance_matrix, torch.cov(y.T), atol=3e-3, rtol=0.05)
+
+
+def test_small_beta_keeps_covariance_positive_definite():
+    """w_0 = 1 - n / beta^2 = -49 at beta = 0.2: the centred form stays PSD."""
+    belief = GaussianBelief.from_covariance(torch.tensor([1.0, 0.4], dtype=D), spd(2, 4, 0.3))
+    out = UnscentedTransform(0.2).step(belief, torch.zeros(2, dtype=D), Polar())
+    assert bool((torch.linalg.eigvalsh(out.covariance_matrix) > 0).all())
+
+
+def test_state_dependent_noise_is_evaluated_at_the_mean():
+    dyn = StateNoise(torch.eye(2, dtype=D), torch.eye(2, dtype=D))
+    mean = torch.tensor([1.0, 2.0], dtype=D)
+    S = 0.01 * torch.eye(2, dtype=D)
+    out = UnscentedTransform(2.0).step(
+        GaussianBelief.from_covariance(mean, S), torch.zeros(2, dtype=D), dyn
+    )
+    expected = S + (0.01 + 0.1 * 5.0) * torch.eye(2, dtype=D)
+    torch.testing.assert_close(out.covariance_matrix, expected)
+
+
+def test_batched_rollout_equals_one_sequence_at_a_time():
+    dyn = Polar()
+    belief = GaussianBelief.from_covariance(torch.tensor([1.0, 0.2], dtype=D), spd(2, 5, 0.01))
+    actions = 0.1 * torch.randn(6, 8, 2, dtype=D)
+    batched = rollout(belief, actions, dyn)
+    for b in range(6):
+        single = rollout(belief, actions[b], dyn)
+        torch.testing.assert_close(batched.means[b], single.means)
+        torch.testing.assert_close(batched.sigma_points[b], single.sigma_points)
+    assert batched.sigma_points.shape == (6, 9, 5, 2)
+
+
+def test_mean_only_propagates_noise_free_mean():
+    dyn = Polar()
+    belief = GaussianBelief.from_covariance(torch.tensor([1.0, 0.2], dtype=D), spd(2, 5, 0.01))
+    actions = 0.1 * torch.randn(3, 2, dtype=D)
+    traj = rollout(belief, actions, dyn, MeanOnly())
+    x = belief.mean
+    for t in range(3):
+        x = dyn(x, actions[t])
+    torch.testing.assert_close(traj.means[-1], x)
+    torch.testing.assert_close(traj.covariances[-1], belief.covariance_matrix)
+
+
+def test_sample_rollouts_match_the_propagated_belief():
+    """Linear-Gaussian: empirical mean/cov of rollouts -> the exact belief (MC tolerance)."""
+    A = torch.tensor([[1.0, 0.1], [0.0, 1.0]], dtype=D)
+    B = torch.tensor([[0.0], [0.1]], dtype=D)
+    dyn = LinearDynamics(A, B, 0.01 * torch.eye(2, dtype=D))
+    belief = GaussianBelief.from_covariance(torch.zeros(2, dtype=D), 0.05 * torch.eye(2, dtype=D))
+    actions = torch.ones(10, 1, dtype=D)
+    traj = rollout(belief, actions, dyn)
+    gen = torch.Generator().manual_seed(1)  # not the global seed: x0 and noise independent
+    x0 = belief.sample((100_000,))
+    states = sample_rollouts(x0, actions, dyn, gen)
+    assert states.shape == (100_000, 11, 2)
+    final = states[:, -1]
+    torch.testing.assert_close(final.mean(0), traj.means[-1], atol=5e-3, rtol=0)
+    torch.testing.assert_close(torch.cov(final.T), traj.covariances[-1], atol=5e-3, rtol=0.03)
+
+
+class NoisyShift:
+    """A 'learned model' stand-in: x' = x + params + 0.1 eps."""
+
+    def sample(self, x, params, generator):
+        eps = torch.randn(x.shape, generator=generator, dtype=x.dtype)
+        return x + params + 0.1 * eps
+
+
+def test_monte_carlo_chain_matches_direct_two_step_sampling():
+    x0 = torch.zeros(3, 50, 2, dtype=D)  # 3 plans x 50 particles
+    params = torch.randn(3, 2, 2, dtype=D)
+    out = monte_carlo_chain(x0, params, NoisyShift(), torch.Generator().manual_seed(7))
+    gen = torch.Generator().manual_seed(7)
+    step1 = x0 + params[:, 0:1] + 0.1 * torch.randn(x0.shape, generator=gen, dtype=D)
+    step2 = step1 + params[:, 1:2] + 0.1 * torch.randn(x0.shape, generator=gen, dtype=D)
+    assert out.shape == (3, 3, 50, 2)
+    torch.testing.assert_close(out[:, 1], step1)
+    torch.testing.assert_close(out[:, 2], step2)
+
+
+def test_particle_belief_moments_and_resampling():
+    samples = torch.tensor([[0.0, 0.0], [2.0, 0.0]], dtype=D)
+    pb = ParticleBelief(samples, torch.tensor([math.log(3.0), 0.0], dtype=D))
+    torch.testing.assert_close(pb.mean, torch.tensor([0.5, 0.0], dtype=D))
+    torch.manual_seed(0)
+    draws = pb.sample((40_000,))
+    frac = (draws[:, 0] > 1).double().mean()
+    assert abs(float(frac) - 0.25) < 0.01  # binomial sd ~ 0.002
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError, match="beta"):
+        UnscentedTransform(0.0)
+    with pytest.raises(ValueError, match="actions"):
+        rollout(GaussianBelief(torch.zeros(2), torch.eye(2)), torch.zeros(3), Polar())
+    with pytest.raises(ValueError, match="NaN"):
+        rollout(GaussianBelief(torch.zeros(2), torch.eye(2)), torch.full((3, 2), math.nan), Polar())
+    with pytest.raises(ValueError, match="positive diagonal"):
+        GaussianBelief(torch.zeros(2), -torch.eye(2))
