@@ -180,15 +180,18 @@ class BeliefTrajectory:
 
 
 def robust_cholesky(cov: Tensor) -> Tensor:
-    """Cholesky factor of a symmetrised ``[..., n, n]`` covariance, adding jitter if needed."""
-    cov = 0.5 * (cov + cov.mT)
+    """Cholesky factor of a ``[..., n, n]`` covariance, adding jitter if needed.
+
+    Only the lower triangle is read, so a covariance symmetric up to rounding needs
+    no explicit symmetrisation.
+    """
     L, info = torch.linalg.cholesky_ex(cov)
-    if bool((info != 0).any()):
+    if bool(info.any()):
         eye = torch.eye(cov.shape[-1], dtype=cov.dtype, device=cov.device)
         scale = cov.diagonal(dim1=-2, dim2=-1).abs().mean(-1)[..., None, None].clamp_min(1e-12)
         for exponent in (-9, -7, -5, -3):
             L, info = torch.linalg.cholesky_ex(cov + (10.0**exponent) * scale * eye)
-            if not bool((info != 0).any()):
+            if not bool(info.any()):
                 break
         else:
             raise ValueError("propagated covariance is not positive definite (NaN dynamics?)")
@@ -235,7 +238,7 @@ class UnscentedTransform:
         """Mean ``[..., d]`` and covariance ``[..., d, d]`` of moved ``points [..., P, d]``."""
         mean = (weights.unsqueeze(-1) * points).sum(-2)
         d = points[..., 1:, :] - points[..., :1, :]
-        cov = (weights[1:, None] * d).mT @ d
+        cov = weights[1] * (d.mT @ d)  # every point but the centre has weight 1 / (2 beta^2)
         return mean, cov
 
     def propagate(

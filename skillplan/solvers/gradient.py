@@ -22,18 +22,22 @@ BACKENDS = ("SLSQP", "trust-constr")
 
 
 class _Derivatives:
-    """Objective, gradient, constraints and Jacobian at ``x``, computed once per point.
+    """Objective and constraints at ``x`` (forward pass only), and their derivatives.
 
-    One vectorised reverse-mode Jacobian (``torch.func.jacrev``) of the stacked
-    vector ``[J(U), g(U)]`` gives the gradient row and the constraint Jacobian
-    together (measured 4x faster than forward mode on the Dubins problem, although
-    constraints outnumber variables there: vmap over one backward pass is cheap).
+    Values and derivatives are cached per point: SciPy asks for the objective,
+    constraints and their Jacobians separately at the same iterate, and line
+    searches need values only. One vectorised reverse-mode Jacobian
+    (``torch.func.jacrev``) of the stacked vector ``[J(U), g(U)]`` gives the
+    gradient row and the constraint Jacobian together (measured 2-4x faster than
+    forward mode on the Dubins problem, although constraints outnumber variables
+    there). Returned arrays are copies: SciPy's backends may modify them in place.
     """
 
     def __init__(self, problem: Problem) -> None:
         self.problem = problem
         self.shape = (problem.horizon, problem.action_dim)
-        self._x: np.ndarray | None = None
+        self._value_x: np.ndarray | None = None
+        self._jac_x: np.ndarray | None = None
         self._values = np.zeros(0)
         self._jac = np.zeros((0, 0))
 
@@ -42,31 +46,40 @@ class _Derivatives:
         out = torch.cat([ev.cost, ev.constraints[0]])
         return out, out.detach()
 
-    def at(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if self._x is None or not np.array_equal(x, self._x):
-            flat = torch.as_tensor(x, dtype=self.problem.dtype)
-            jac, values = torch.func.jacrev(self._stacked, has_aux=True)(flat)
-            self._x = x.copy()
-            self._values = values.double().numpy()
-            self._jac = jac.double().numpy()
-        return self._values, self._jac
+    def _tensor(self, x: np.ndarray) -> Tensor:
+        return torch.as_tensor(x, dtype=self.problem.dtype)
 
-    # Copies throughout: SciPy's backends may modify returned arrays in place.
-    def cost(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        values, jac = self.at(x)
-        return float(values[0]), jac[0].copy()
+    def values(self, x: np.ndarray) -> np.ndarray:
+        if self._value_x is None or not np.array_equal(x, self._value_x):
+            with torch.no_grad():
+                values = self._stacked(self._tensor(x))[1]
+            self._value_x, self._values = x.copy(), values.double().numpy()
+        return self._values
 
-    def neg_constraints(self, x: np.ndarray) -> np.ndarray:
-        return -self.at(x)[0][1:]
+    def derivatives(self, x: np.ndarray) -> np.ndarray:
+        if self._jac_x is None or not np.array_equal(x, self._jac_x):
+            jac, values = torch.func.jacrev(self._stacked, has_aux=True)(self._tensor(x))
+            self._jac_x, self._jac = x.copy(), jac.double().numpy()
+            self._value_x, self._values = x.copy(), values.double().numpy()
+        return self._jac
 
-    def neg_jacobian(self, x: np.ndarray) -> np.ndarray:
-        return -self.at(x)[1][1:]
+    def cost(self, x: np.ndarray) -> float:
+        return float(self.values(x)[0])
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        return self.derivatives(x)[0].copy()
 
     def constraints(self, x: np.ndarray) -> np.ndarray:
-        return self.at(x)[0][1:].copy()
+        return self.values(x)[1:].copy()
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        return self.at(x)[1][1:].copy()
+        return self.derivatives(x)[1:].copy()
+
+    def neg_constraints(self, x: np.ndarray) -> np.ndarray:
+        return -self.values(x)[1:]
+
+    def neg_jacobian(self, x: np.ndarray) -> np.ndarray:
+        return -self.derivatives(x)[1:]
 
 
 class GradientSolver(Solver):
@@ -98,7 +111,7 @@ class GradientSolver(Solver):
         history: list[float] = []
 
         def record(xk: np.ndarray, *args: Any) -> None:
-            history.append(d.cost(xk)[0])
+            history.append(d.cost(xk))
 
         options: dict[str, Any] = {"maxiter": self.iterations}
         constraints: Any
@@ -119,7 +132,7 @@ class GradientSolver(Solver):
         result = optimize.minimize(
             d.cost,
             x0,
-            jac=True,
+            jac=d.gradient,
             method=self.backend,
             bounds=bounds,
             constraints=constraints,
