@@ -15,6 +15,7 @@ import torch
 from rerun.chunk import RrdReader
 
 from skillplan import viz
+from skillplan.viz._geometry import _rotation_to_quaternion
 
 ROW_ID = "rerun.controls.RowId"
 
@@ -230,7 +231,7 @@ def test_rotation_to_quaternion_every_branch() -> None:
     q_rand[torch.linalg.det(q_rand) < 0, :, 0] *= -1
     half_turns = np.stack([np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])])
     rots = np.concatenate([np.eye(3)[None], half_turns, q_rand.numpy()])
-    quats = viz._rotation_to_quaternion(rots)
+    quats = _rotation_to_quaternion(rots)
     np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0, atol=1e-12)
     np.testing.assert_allclose(_quat_to_matrix(quats), rots, atol=1e-12)
 
