@@ -153,7 +153,7 @@ def test_mpc_drives_a_linear_system_to_the_goal():
 def test_shift_plan_and_adaptive_horizon():
     actions = torch.arange(8.0).reshape(4, 2)
     torch.testing.assert_close(
-        shift_plan(actions, 5), torch.tensor([[2, 3], [4, 5], [6, 7], [6, 7], [6, 7.0]])
+        shift_plan(actions, 5), torch.tensor([[2, 3], [4, 5], [6, 7], [0, 0], [0, 0.0]])
     )
     torch.testing.assert_close(shift_plan(actions, 2), torch.tensor([[2, 3], [4, 5.0]]))
     assert horizon_from_divergence(0.0, 10.0, 3, 25) == 3

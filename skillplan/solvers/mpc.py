@@ -15,14 +15,14 @@ from skillplan.solvers.base import Plan, Solver
 def shift_plan(actions: Tensor, horizon: int) -> Tensor:
     """Warm start: drop the executed first action, resize ``[T, m]`` to ``[horizon, m]``.
 
-    The tail is padded by repeating the last action (cf. mbrl-lib's
-    ``TrajectoryOptimizerAgent``), or truncated when the horizon shrinks.
+    The tail is padded with zero actions (as ``pytorch_mppi`` pads with ``u_init``;
+    repeating the last action would keep e.g. a double integrator accelerating),
+    or truncated when the horizon shrinks.
     """
-    rest = actions[1:] if len(actions) > 1 else actions
+    rest = actions[1:]
     if len(rest) >= horizon:
         return rest[:horizon].clone()
-    pad = rest[-1:].expand(horizon - len(rest), -1)
-    return torch.cat([rest, pad])
+    return torch.cat([rest, rest.new_zeros(horizon - len(rest), actions.shape[-1])])
 
 
 def horizon_from_divergence(divergence: float, far: float, h_min: int, h_max: int) -> int:
@@ -54,10 +54,14 @@ class MPC:
         """Forget the warm start."""
         self.previous = None
 
-    def plan(self, problem: Problem, seed: int = 0) -> Plan:
-        """Solve ``problem`` warm-started from the previous plan shifted by one step."""
+    def plan(self, problem: Problem, seed: int = 0, solver: Solver | None = None) -> Plan:
+        """Solve ``problem`` warm-started from the previous plan shifted by one step.
+
+        ``solver`` overrides the MPC's own for this step (e.g. a step-dependent
+        MPPI variance schedule).
+        """
         init = None if self.previous is None else shift_plan(self.previous, problem.horizon)
-        plan = self.solver.solve(problem, init=init, seed=seed)
+        plan = (solver or self.solver).solve(problem, init=init, seed=seed)
         self.previous = plan.info.get("mean", plan.actions)
         return plan
 
@@ -67,6 +71,7 @@ class MPC:
         execute: Callable[[int, Tensor, Plan], bool],
         steps: int,
         horizon_fn: Callable[[int], int] | None = None,
+        solver_fn: Callable[[int], Solver] | None = None,
         seed: int = 0,
     ) -> list[Plan]:
         """Closed loop for ``steps`` steps.
@@ -76,6 +81,7 @@ class MPC:
             execute: ``(step, first_action [m], plan) -> stop`` applies the action to
                 the world (and updates beliefs); returning ``True`` ends the loop.
             horizon_fn: ``step -> horizon`` (adaptive horizon); default fixed.
+            solver_fn: ``step -> solver`` for this step; default the MPC's own.
             seed: base seed; step ``k`` solves with ``seed + k``.
 
         Returns:
@@ -86,7 +92,8 @@ class MPC:
         plans = []
         for k in range(steps):
             horizon = self.horizon if horizon_fn is None else horizon_fn(k)
-            plan = self.plan(make_problem(k, horizon), seed=seed + k)
+            solver = None if solver_fn is None else solver_fn(k)
+            plan = self.plan(make_problem(k, horizon), seed=seed + k, solver=solver)
             plans.append(plan)
             if execute(k, plan.actions[0], plan):
                 break

@@ -24,9 +24,9 @@ from torch import Tensor
 from skillplan._validation import check_covariance, check_event_vector, check_square
 
 
-def double_integrator(dt: float, dim: int = 2, dtype: torch.dtype = torch.float64) -> tuple[
-    Tensor, Tensor
-]:
+def double_integrator(
+    dt: float, dim: int = 2, dtype: torch.dtype = torch.float64
+) -> tuple[Tensor, Tensor]:
     """Double integrator ``x' = A x + B a`` by semi-implicit (symplectic) Euler (Sec. 8.3).
 
     ``v' = v + dt a`` and then ``p' = p + dt v'``: both integrations are Euler steps,
@@ -128,15 +128,22 @@ def kalman_update(
 def kalman_project(
     mean: Tensor, cov: Tensor, F: Tensor, Q: Tensor, steps: int
 ) -> tuple[Tensor, Tensor]:
-    """The belief ``steps`` steps ahead: ``steps`` predicts without updates (Sec. 8.3).
+    """The belief ``0 .. steps`` steps ahead: predicts without updates (paper Sec. 8.3).
 
-    ``steps = 0`` returns the belief unchanged. Shapes as :func:`kalman_predict`.
+    Shapes as :func:`kalman_predict`.
+
+    Returns:
+        Means ``[steps + 1, ..., n]`` and covariances ``[steps + 1, ..., n, n]``;
+        index ``h`` is the belief ``h`` steps ahead (index 0 the input).
     """
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
         raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    means, covs = [mean], [cov]
     for _ in range(steps):
         mean, cov = kalman_predict(mean, cov, F, Q)
-    return mean, cov
+        means.append(mean)
+        covs.append(cov)
+    return torch.stack(means), torch.stack(covs)
 
 
 __all__ = [

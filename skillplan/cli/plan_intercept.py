@@ -1,0 +1,106 @@
+"""``skillplan plan intercept``: intercept a moving target with a Kalman goal belief (Sec. 8.3)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from skillplan.cli.common import (
+    DeviceOption,
+    FigureOption,
+    JsonOption,
+    RerunOption,
+    SeedOption,
+    check_device,
+    emit,
+    plan_app,
+    seed_everything,
+)
+
+
+@plan_app.command("intercept")
+def intercept(
+    steps: Annotated[int, typer.Option(help="MPC steps (the paper's I).")] = 70,
+    samples: Annotated[int, typer.Option(help="MPPI samples per update (N).")] = 100,
+    iterations: Annotated[int, typer.Option(help="MPPI updates per MPC step.")] = 3,
+    init_variance: Annotated[
+        float, typer.Option(help="Initial MPPI sampling variance sigma_0^2.")
+    ] = 0.02,
+    final_variance: Annotated[
+        float, typer.Option(help="Final MPPI sampling variance sigma_N^2.")
+    ] = 0.002,
+    anneal: Annotated[
+        str, typer.Option(help="Variance schedule over the whole loop, or within each step.")
+    ] = "loop",
+    temperature: Annotated[float, typer.Option(help="MPPI temperature lambda.")] = 1.0,
+    horizon_max: Annotated[int, typer.Option(help="Longest planning horizon H_max.")] = 25,
+    horizon_min: Annotated[int, typer.Option(help="Shortest planning horizon H_min.")] = 3,
+    kl_far: Annotated[
+        float, typer.Option(help="KL divergence at which the horizon reaches H_max.")
+    ] = 300.0,
+    goal_space: Annotated[
+        str, typer.Option(help="Goal over the target's position (paper) or position+velocity.")
+    ] = "position",
+    seeds: Annotated[
+        int, typer.Option(help="Run seeds SEED .. SEED+N-1 and report intercept counts.")
+    ] = 1,
+    reduced: Annotated[
+        bool, typer.Option(help="Fast test settings (overrides the solver options).")
+    ] = False,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    seed: SeedOption = 0,
+    device: DeviceOption = "cpu",
+    json_path: JsonOption = None,
+    rerun: RerunOption = None,
+    figure: FigureOption = None,
+) -> None:
+    """Intercept a target moving left to right past obstacles, planning to its Kalman belief.
+
+    MPPI in MPC plans, at every step, to the target belief projected to the end
+    of an adaptive horizon (I-projection cross-entropy), then acts, observes the
+    target (noise shrinks as the agent closes in) and updates the filter.
+    Prints intercepted, intercept_step, final_distance and the tracking figures.
+
+    Examples:
+
+      skillplan plan intercept --json intercept.json --figure intercept.png
+
+      skillplan plan intercept --rerun intercept.rrd
+
+      skillplan plan intercept --seeds 10 --json intercept-seeds.json
+
+      skillplan plan intercept --iterations 1 --steps 70 --samples 100
+
+      skillplan plan intercept --reduced --no-progress
+    """
+    from skillplan.tasks import intercept as task
+
+    if check_device(device).type != "cpu":
+        raise ValueError("the intercept task runs on the CPU (float64, small batches)")
+    if seeds < 1:
+        raise ValueError(f"seeds must be a positive integer, got {seeds}")
+    seed_everything(seed)
+    if reduced:
+        config = task.Config.reduced()
+    else:
+        config = task.Config(
+            steps=steps,
+            num_samples=samples,
+            iterations_per_step=iterations,
+            init_variance=init_variance,
+            final_variance=final_variance,
+            anneal=anneal,
+            temperature=temperature,
+            horizon_max=horizon_max,
+            horizon_min=horizon_min,
+            kl_far=kl_far,
+            goal_space=goal_space,
+        )
+    if seeds == 1:
+        report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)
+    else:
+        report = task.study(
+            config, range(seed, seed + seeds), progress=progress, rerun=rerun, figure=figure
+        )
+    emit(report, json_path)
