@@ -22,3 +22,8 @@ def _isolated_home(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest
 @pytest.fixture(autouse=True)
 def _seeded() -> None:
     torch.manual_seed(0)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """One intra-op thread, as the CLI uses (small ops; threads only add sync cost)."""
+    torch.set_num_threads(1)

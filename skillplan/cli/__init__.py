@@ -12,7 +12,7 @@ import sys
 import typer
 
 from skillplan import __version__
-from skillplan.cli.common import app, bench_app, plan_app
+from skillplan.cli.common import app, bench_app, configure_threads, plan_app
 
 
 def _version(value: bool) -> None:
@@ -44,6 +44,7 @@ for _name, _group in (("plan", plan_app), ("bench", bench_app)):
 
 def main() -> None:
     """Console entry point: ``ValueError`` -> one line on stderr, exit code 2."""
+    configure_threads()
     try:
         app()
     except ValueError as err:

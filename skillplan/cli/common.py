@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import random
 from pathlib import Path
 from typing import Annotated, Any
@@ -35,6 +36,17 @@ RerunOption = Annotated[
 FigureOption = Annotated[
     Path | None, typer.Option("--figure", help="Write a PNG figure here (matplotlib).")
 ]
+
+
+def configure_threads() -> None:
+    """One intra-op torch thread unless ``OMP_NUM_THREADS`` says otherwise.
+
+    Planning runs thousands of small batched ops per second; extra OpenMP threads
+    only add synchronisation (measured: the intercept MPC loop runs 29 steps/s on
+    one thread and 2.3 on two when the second core is busy).
+    """
+    if "OMP_NUM_THREADS" not in os.environ:
+        torch.set_num_threads(1)
 
 
 def seed_everything(seed: int) -> None:
