@@ -1,0 +1,88 @@
+"""``skillplan collect``: simulate push data into a sharded dataset (Sec. 8.5, App. E.2-E.4)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from skillplan.cli.common import (
+    JsonOption,
+    RerunOption,
+    SeedOption,
+    app,
+    bench_app,
+    emit,
+    seed_everything,
+)
+
+
+@app.command("collect")
+def collect(
+    out: Annotated[Path, typer.Option("--out", help="Dataset directory (created if missing).")],
+    pushes: Annotated[int, typer.Option("--pushes", help="Number of simulated pushes.")],
+    workers: Annotated[
+        int | None, typer.Option(help="Worker processes (default: all available cores).")
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue (or verify) the dataset already in --out.")
+    ] = False,
+    pusher: Annotated[
+        str, typer.Option(help="ee: kinematic end effector; kuka: the KUKA iiwa driven by IK.")
+    ] = "ee",
+    noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = 5,
+    shard_size: Annotated[int, typer.Option(help="Pushes per shard.")] = 200,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    seed: SeedOption = 0,
+    json_path: JsonOption = None,
+    rerun: RerunOption = None,
+) -> None:
+    """Collect push data in PyBullet: manifest + checksummed shards, resumable after a kill.
+
+    Examples:
+
+      skillplan collect --out data/push-10k --pushes 10000 --json collect.json
+
+      skillplan collect --out data/push-10k --pushes 10000 --resume   # after a crash
+
+      skillplan collect --out data/push-kuka --pushes 2000 --pusher kuka --workers 2
+
+      skillplan collect --out data/push-sample --pushes 300 --shard-size 25 --rerun pushes.rrd
+    """
+    from skillplan.skills.collect import CollectSpec
+    from skillplan.skills.collect import collect as run_collect
+    from skillplan.skills.scene import SceneConfig
+
+    seed_everything(seed)
+    spec = CollectSpec(
+        pushes=pushes,
+        seed=seed,
+        noops=noops,
+        shard_size=shard_size,
+        scene=SceneConfig(pusher=pusher),
+    )
+    report = run_collect(out, spec, workers=workers, resume=resume, progress=progress)
+    if rerun is not None:
+        from skillplan.skills.record import record_pushes
+
+        report["rerun"] = str(record_pushes(rerun, out))
+    emit(report, json_path)
+
+
+@bench_app.command("collect")
+def bench_collect(
+    pushes: Annotated[int, typer.Option(help="Pushes per run.")] = 2000,
+    workers: Annotated[int, typer.Option(help="Worker processes.")] = 2,
+    pusher: Annotated[str, typer.Option(help="ee or kuka.")] = "ee",
+    seed: SeedOption = 0,
+    json_path: JsonOption = None,
+) -> None:
+    """Collector pushes/s against a raw simulation of the same pushes.
+
+    Example: skillplan bench collect --pushes 10000 --workers 2 --json bench-collect.json
+    """
+    from skillplan.skills.collect import benchmark
+
+    seed_everything(seed)
+    emit(benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed), json_path)

@@ -1,0 +1,16 @@
+"""The push-skill pipeline of Sec. 8.5 and App. E (PyBullet standing in for Isaac Gym).
+
+Modules (import the one you need; this package imports nothing on its own, so
+that loading a dataset does not pull in the simulator):
+
+- :mod:`~skillplan.skills.bottle`: the generated cleaner bottle, its three resting poses.
+- :mod:`~skillplan.skills.sampling`: initial poses, push parameters, domain randomisation.
+- :mod:`~skillplan.skills.scene`: the PyBullet scene and the push skill.
+- :mod:`~skillplan.skills.pushers`: the kinematic end effector, the velocity profile.
+- :mod:`~skillplan.skills.kuka`: the KUKA iiwa pusher (``--pusher kuka``).
+- :mod:`~skillplan.skills.noop`: no-op augmentation by FCL swept-volume checks (App. E.4).
+- :mod:`~skillplan.skills.simulate`: rows from seeds, worker processes, replay.
+- :mod:`~skillplan.skills.collect`: the resumable parallel collector (``skillplan collect``).
+- :mod:`~skillplan.skills.dataset`: manifest, shards, checksums, the torch loader.
+- :mod:`~skillplan.skills.record`: a Rerun recording of a dataset's pushes.
+"""

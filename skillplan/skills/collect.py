@@ -1,0 +1,400 @@
+"""The parallel push collector behind ``skillplan collect`` (App. E.2 and E.4).
+
+Work is split into shards of ``shard_size`` pushes; shard ``k`` always holds
+pushes ``[k S, (k + 1) S)`` and push ``i`` is drawn from ``push_seed(seed, i)``,
+so the content of every shard is fixed by the dataset's identity alone. Worker
+processes (:func:`~skillplan.skills.simulate.run_jobs`: one PyBullet ``DIRECT``
+client each, reused for all their pushes) simulate whole shards; the parent
+writes each finished shard atomically and then rewrites the manifest
+atomically. A collection killed at any moment (even ``SIGKILL``) therefore
+leaves finished shards that are either listed in the manifest or, if the kill
+fell between the two renames, recognised on ``--resume`` by the fingerprint and
+index stored inside them; ``--resume`` recomputes only the missing shards, so
+nothing finished is lost and nothing is duplicated.
+
+A directory that holds a different dataset (another seed, scene, sim setting,
+size...), or anything that is not a dataset, is refused before anything is
+written to it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from skillplan import __version__
+from skillplan._validation import check_positive_int
+from skillplan.io import atomic_write_json
+from skillplan.skills.dataset import (
+    COLUMNS,
+    FORMAT,
+    MANIFEST,
+    SCHEMA_VERSION,
+    DatasetError,
+    load_columns,
+    read_manifest,
+    read_shard,
+    shard_name,
+    shard_split,
+    stale_temp_files,
+    verify_dataset,
+)
+from skillplan.skills.dataset import write_shard as _write_shard
+from skillplan.skills.sampling import push_seed
+from skillplan.skills.scene import SceneConfig
+from skillplan.skills.simulate import GENERATOR, Job, run_jobs, simulate_bare
+
+__all__ = ["CollectSpec", "benchmark", "collect", "fingerprint"]
+
+
+@dataclass(frozen=True)
+class CollectSpec:
+    """The identity of a dataset: what to collect (not how: workers are free).
+
+    Attributes:
+        pushes: number of simulated push instances.
+        seed: dataset seed; push ``i`` uses ``push_seed(seed, i)``.
+        noops: no-op rows per push instance (App. E.4: N = 5).
+        shard_size: pushes per shard.
+        val_every: every ``val_every``-th shard is validation data.
+        scene: the scene, push distribution and simulator settings.
+    """
+
+    pushes: int
+    seed: int = 0
+    noops: int = 5
+    shard_size: int = 200
+    val_every: int = 10
+    scene: SceneConfig = field(default_factory=SceneConfig)
+
+    def __post_init__(self) -> None:
+        check_positive_int("pushes", self.pushes)
+        check_positive_int("shard_size", self.shard_size)
+        check_positive_int("val_every", self.val_every)
+        if isinstance(self.noops, bool) or not isinstance(self.noops, int) or self.noops < 0:
+            raise ValueError(f"noops must be a non-negative integer, got {self.noops!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+    @property
+    def num_shards(self) -> int:
+        return -(-self.pushes // self.shard_size)
+
+    def shard_range(self, index: int) -> range:
+        """Push indices of shard ``index``."""
+        first = index * self.shard_size
+        return range(first, min(self.pushes, first + self.shard_size))
+
+    def job(self, index: int) -> Job:
+        """The simulation job of shard ``index``."""
+        indices = tuple(self.shard_range(index))
+        seeds = tuple(push_seed(self.seed, i) for i in indices)
+        return Job(index, indices, seeds, self.noops)
+
+    def identity(self) -> dict[str, Any]:
+        """Everything that fixes the dataset's content (hashed into the fingerprint)."""
+        from skillplan.skills.bottle import BottleGeometry
+
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "generator": GENERATOR,
+            "seed": self.seed,
+            "pushes": self.pushes,
+            "noops_per_push": self.noops,
+            "shard_size": self.shard_size,
+            "val_every": self.val_every,
+            "scene": asdict(self.scene),
+            "bottle_mesh_sha256": BottleGeometry.build(self.scene.bottle).digest,
+        }
+
+
+def fingerprint(spec: CollectSpec) -> str:
+    """sha256 of the spec's canonical-JSON identity: equal iff the datasets are equal."""
+    return hashlib.sha256(json.dumps(spec.identity(), sort_keys=True).encode()).hexdigest()
+
+
+# -- the output directory --------------------------------------------------------------
+def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
+    """Human-readable differences between two identities (``a`` here, ``b`` on disk)."""
+    a, b = json.loads(json.dumps(a)), json.loads(json.dumps(b))
+    out = []
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += _differences(x, y, f"{prefix}{key}.")
+        elif x != y:
+            out.append(f"{prefix}{key} {y!r} there, {x!r} here")
+    return out
+
+
+def _existing_shards(root: Path, spec: CollectSpec, fp: str, resume: bool) -> dict[int, dict]:
+    """Validated finished shards already in ``root`` (refusing foreign or corrupt content).
+
+    Reads only; nothing in ``root`` is modified here.
+    """
+    if root.exists() and not root.is_dir():
+        raise DatasetError(f"--out {root} exists and is not a directory")
+    if not root.exists():
+        return {}
+    if not (root / MANIFEST).exists():
+        stale = set(stale_temp_files(root))
+        other = sorted(p.name for p in root.iterdir() if p not in stale)
+        if other:
+            raise DatasetError(
+                f"{root} is not empty and holds no {MANIFEST} (found {', '.join(other[:3])}); "
+                "refusing to write into it"
+            )
+        return {}
+    manifest = read_manifest(root)
+    if manifest.get("fingerprint") != fp:
+        diff = _differences(spec.identity(), manifest.get("identity", {}))
+        raise DatasetError(
+            f"{root} holds a different dataset ({'; '.join(diff[:3]) or 'fingerprint differs'}); "
+            "choose another --out"
+        )
+    done = {e["index"]: e for e in manifest["shards"]}
+    if not resume:
+        raise DatasetError(
+            f"{root} already holds this dataset ({len(done)} of {spec.num_shards} shards); "
+            "pass --resume to continue or verify it"
+        )
+    for index, entry in list(done.items()):
+        if not (root / entry["name"]).exists():
+            del done[index]  # deleted by the user: recompute it
+            continue
+        try:
+            read_shard(root, entry, fp)
+        except DatasetError as err:
+            raise DatasetError(f"{err}; delete it and rerun with --resume to recompute it") from err
+    for index in range(spec.num_shards):
+        path = root / shard_name(index)
+        if index not in done and path.exists():  # written, manifest not yet updated
+            entry = {
+                "name": path.name,
+                "index": index,
+                "rows": len(spec.shard_range(index)) * (1 + spec.noops),
+            }
+            read_shard(root, entry, fp, verify=False)
+            entry["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+            done[index] = entry
+    return done
+
+
+def _manifest(spec: CollectSpec, fp: str, done: dict[int, dict]) -> dict[str, Any]:
+    from skillplan.skills._pybullet import pb
+
+    identity = spec.identity()
+    shards = [
+        {
+            **done[k],
+            "pushes": len(spec.shard_range(k)),
+            "split": shard_split(k, spec.num_shards, spec.val_every),
+        }
+        for k in sorted(done)
+    ]
+    return {
+        "format": FORMAT,
+        "schema_version": SCHEMA_VERSION,
+        "fingerprint": fp,
+        "identity": identity,
+        "seed": spec.seed,
+        "pushes": spec.pushes,
+        "noops_per_push": spec.noops,
+        "rows": spec.pushes * (1 + spec.noops),
+        "shard_size": spec.shard_size,
+        "num_shards": spec.num_shards,
+        "scene": identity["scene"],
+        "sim": identity["scene"]["sim"],
+        "bottle_mesh_sha256": identity["bottle_mesh_sha256"],
+        "columns": {
+            n: {"dtype": d, "shape": list(s), "doc": doc} for n, (d, s, doc) in COLUMNS.items()
+        },
+        "split": {
+            "val_every": spec.val_every,
+            "rule": "shard k is val if k % val_every == val_every - 1 "
+            "(the last shard if there are fewer than val_every shards, at least two)",
+        },
+        "environment": {
+            "skillplan": __version__,
+            "pybullet_api": pb.getAPIVersion(),
+            "numpy": np.__version__,
+            "python": platform.python_version(),
+        },
+        "shards": shards,
+        "complete": len(shards) == spec.num_shards,
+    }
+
+
+def _default_workers() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def collect(
+    out: str | Path,
+    spec: CollectSpec,
+    *,
+    workers: int | None = None,
+    resume: bool = False,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Collect (or resume) a push dataset into ``out``; returns the JSON report.
+
+    Args:
+        out: dataset directory (created if missing).
+        spec: what to collect.
+        workers: worker processes (default: the available cores; 1 runs in-process).
+        resume: continue a dataset already in ``out`` (or verify a complete one).
+        progress: show a tqdm bar.
+
+    Returns:
+        Report with ``pushes``, ``pushes_per_s`` (pushes simulated by this run per
+        second of its wall time), ``workers``, ``shards``, ``seed``, ``rows``,
+        ``computed_pushes``, ``resumed_shards``, outcome counts and the spec.
+
+    Raises:
+        DatasetError: ``out`` holds something else, or a corrupt shard (named).
+        ValueError: bad arguments.
+    """
+    from tqdm import tqdm
+
+    workers = _default_workers() if workers is None else check_positive_int("workers", workers)
+    root = Path(out)
+    fp = fingerprint(spec)
+    done = _existing_shards(root, spec, fp, resume)
+    resumed = len(done)
+    root.mkdir(parents=True, exist_ok=True)
+    for stale in stale_temp_files(root):
+        stale.unlink()
+    atomic_write_json(root / MANIFEST, _manifest(spec, fp, done))
+    todo = [k for k in range(spec.num_shards) if k not in done]
+    computed = sum(len(spec.shard_range(k)) for k in todo)
+    start = time.perf_counter()
+    with tqdm(
+        total=spec.pushes, initial=spec.pushes - computed, unit="push", disable=not progress
+    ) as bar:
+        jobs = [spec.job(k) for k in todo]
+        for k, cols in run_jobs(spec.scene, jobs, min(workers, max(len(todo), 1))):
+            done[k] = _write_shard(root, k, cols, fp)
+            atomic_write_json(root / MANIFEST, _manifest(spec, fp, done))
+            bar.update(len(spec.shard_range(k)))
+    elapsed = time.perf_counter() - start
+    summary = verify_dataset(root)
+    return {
+        "pushes": spec.pushes,
+        "pushes_per_s": computed / elapsed if computed else 0.0,
+        "workers": workers,
+        "shards": summary["shards"],
+        "rows": summary["rows"],
+        "seed": spec.seed,
+        "computed_pushes": computed,
+        "resumed_shards": resumed,
+        "collect_time_s": elapsed,
+        "out": str(root),
+        "pusher": spec.scene.pusher,
+        "fingerprint": fp,
+        **_outcomes(root),
+        "config": asdict(spec),
+    }
+
+
+def _outcomes(root: Path) -> dict[str, Any]:
+    """Outcome counts over the nominal (not no-op) rows: resting pose before x after, etc."""
+    cols, _ = load_columns(root, verify=False)
+
+    def col(name: str) -> NDArray:
+        return cols[name][~cols["noop"]]
+
+    init, final = col("initial_resting").astype(int), col("final_resting").astype(int)
+    table = np.zeros((3, 4), dtype=int)
+    np.add.at(table, (init, final + 1), 1)
+    return {
+        "outcomes": {  # counts[initial][final] over the simulated pushes' rows
+            "initial": ["upright", "front", "back"],
+            "final": ["none", "upright", "front", "back"],
+            "counts": table.tolist(),
+        },
+        "simulated_fraction": float((col("sim_steps") > 0).mean()),
+        "unsettled": int((~col("settled")).sum()),
+        "tracking_error_p99": float(np.quantile(col("tracking_error"), 0.99)),
+    }
+
+
+def _cpu_seconds() -> float | None:
+    """CPU time of this process plus its finished children (POSIX), else ``None``."""
+    try:
+        import resource
+    except ImportError:
+        return None
+    own, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def benchmark(
+    pushes: int = 2000, workers: int = 2, pusher: str = "ee", seed: int = 0
+) -> dict[str, Any]:
+    """Collector throughput against a raw simulation of the same pushes.
+
+    The raw run simulates the same push seeds split over ``workers`` processes
+    (each building its scene, as collector workers do) without no-op augmentation,
+    rows or files; the collector run writes the full dataset to a temporary
+    directory. Wall-clock rates depend on other load on the machine (reported as
+    ``load_average``); the CPU-time rates ``*_per_cpu_core_s`` (pushes per CPU
+    second, times ``workers``: the rate on ``workers`` otherwise idle cores) do not.
+
+    Returns:
+        ``raw_pushes_per_s``, ``pushes_per_s`` (collector), ``ratio``, their CPU-time
+        counterparts, the setting and ``seed``.
+    """
+    import multiprocessing as mp
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+
+    spec = CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))
+    workers = check_positive_int("workers", workers)
+    seeds = [push_seed(seed, i) for i in range(pushes)]
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    cpu0, start = _cpu_seconds(), time.perf_counter()
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context(method)) as pool:
+        parts = [seeds[w::workers] for w in range(workers)]
+        done = sum(pool.map(simulate_bare, [spec.scene] * workers, parts))
+    raw = done / (time.perf_counter() - start)
+    cpu1 = _cpu_seconds()
+    with tempfile.TemporaryDirectory() as tmp:
+        report = collect(Path(tmp) / "dataset", spec, workers=workers)
+    cpu2 = _cpu_seconds()
+    out: dict[str, Any] = {
+        "pushes": pushes,
+        "workers": workers,
+        "pusher": pusher,
+        "raw_pushes_per_s": raw,
+        "pushes_per_s": report["pushes_per_s"],
+        "ratio": report["pushes_per_s"] / raw,
+        "simulated_fraction": report["simulated_fraction"],
+        "load_average": {
+            "before": load_before,
+            "after": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        },
+        "seed": seed,
+    }
+    if cpu0 is not None and cpu1 is not None and cpu2 is not None:
+        raw_cpu = pushes * workers / (cpu1 - cpu0)
+        collect_cpu = pushes * workers / (cpu2 - cpu1)
+        out |= {
+            "raw_pushes_per_cpu_core_s": raw_cpu,
+            "pushes_per_cpu_core_s": collect_cpu,
+            "cpu_ratio": collect_cpu / raw_cpu,
+        }
+    return out

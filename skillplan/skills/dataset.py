@@ -1,0 +1,371 @@
+"""Push datasets on disk: a manifest, sharded ``.npz`` files with checksums, a torch loader.
+
+Layout of a dataset directory::
+
+    manifest.json        schema version, identity (seed, pushes, scene, sim settings,
+                         bottle mesh hash) and its fingerprint, column spec, split,
+                         and the finished shards with row counts and sha256
+    shard-00000.npz      rows of pushes [0, S), uncompressed, no pickled objects
+    shard-00001.npz      rows of pushes [S, 2S) ...
+
+Shard ``k`` always holds pushes ``[k S, (k + 1) S)`` (the last one fewer), each
+push as its nominal row followed by its no-op rows (App. E.4), so which rows a
+shard holds never depends on how the collection was run or resumed. Files are
+written atomically (temp file + rename, :mod:`skillplan.io`) and read with
+``np.load(allow_pickle=False)``. Each shard also stores the dataset fingerprint
+and its index, so a stray file from another dataset is recognised.
+
+The train/validation split is by shard and written in the manifest: shard ``k``
+is validation when ``k % val_every == val_every - 1`` (the last shard when there
+are fewer than ``val_every`` shards but at least two), so a push's no-op rows
+never straddle the split.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import re
+import zipfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from skillplan.io import atomic_write_bytes
+
+if TYPE_CHECKING:
+    import torch
+
+__all__ = [
+    "COLUMNS",
+    "FORMAT",
+    "MANIFEST",
+    "SCHEMA_VERSION",
+    "DatasetError",
+    "PushDataset",
+    "load_columns",
+    "load_dataset",
+    "manifest_digest",
+    "read_manifest",
+    "read_shard",
+    "shard_name",
+    "shard_split",
+    "stale_temp_files",
+    "verify_dataset",
+    "write_shard",
+]
+
+FORMAT = "skillplan-push-dataset"
+SCHEMA_VERSION = 1
+MANIFEST = "manifest.json"
+_TEMP = re.compile(r"^\.(manifest\.json|shard-\d{5}\.npz)\..+\.tmp$")
+
+COLUMNS: dict[str, tuple[str, tuple[int, ...], str]] = {
+    "push_index": ("<i8", (), "index of the push instance (0 .. pushes-1)"),
+    "variant": ("<i1", (), "0 for the simulated push, 1..K for its no-op rows"),
+    "noop": ("|b1", (), "synthetic no-op row (App. E.4): final pose = initial pose"),
+    "seed": ("<i8", (), "the push instance's seed; replays the row bit for bit"),
+    "initial_pose": ("<f8", (7,), "object pose before the push, world (xyz, quat xyzw)"),
+    "push_start": ("<f8", (7,), "end-effector start pose in the initial object frame"),
+    "push_end": ("<f8", (7,), "end-effector end pose in the initial object frame"),
+    "final_pose": ("<f8", (7,), "object pose after the push settled, world"),
+    "push_height": ("<f8", (), "nominal push height above the counter (m)"),
+    "initial_resting": ("<i1", (), "resting pose before: 0 upright, 1 front, 2 back"),
+    "final_resting": ("<i1", (), "resting pose after, -1 if in none"),
+    "counter_friction": ("<f8", (), "object-counter friction coefficient drawn"),
+    "pusher_friction": ("<f8", (), "object-pusher friction coefficient drawn"),
+    "settled": ("|b1", (), "the object came to rest within the settle time"),
+    "sim_steps": ("<i4", (), "simulator steps (0: missed or no-op, not simulated)"),
+    "tracking_error": ("<f8", (), "largest pusher deviation from the segment (m)"),
+}
+"""Column name -> (NumPy dtype, per-row shape, description)."""
+
+
+class DatasetError(ValueError):
+    """A dataset directory, manifest or shard is missing, foreign or corrupt."""
+
+
+def shard_name(index: int) -> str:
+    """File name of shard ``index``."""
+    return f"shard-{index:05d}.npz"
+
+
+def shard_split(index: int, num_shards: int, val_every: int) -> str:
+    """``"val"`` or ``"train"`` for shard ``index`` (see the module docstring)."""
+    if val_every <= 1 or num_shards < 2:
+        return "train"
+    if num_shards < val_every:
+        return "val" if index == num_shards - 1 else "train"
+    return "val" if index % val_every == val_every - 1 else "train"
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def write_shard(
+    directory: str | Path, index: int, columns: dict[str, NDArray], fingerprint: str
+) -> dict[str, Any]:
+    """Write shard ``index`` atomically; returns its manifest entry (name, rows, sha256)."""
+    rows = _check_columns(columns, shard_name(index))
+    buf = io.BytesIO()
+    arrays: dict[str, Any] = {
+        "_fingerprint": np.array(fingerprint),
+        "_shard": np.array(index, dtype="<i8"),
+        **columns,
+    }
+    np.savez(buf, **arrays)
+    data = buf.getvalue()
+    atomic_write_bytes(Path(directory) / shard_name(index), data)
+    return {"name": shard_name(index), "index": index, "rows": rows, "sha256": _sha256(data)}
+
+
+def _check_columns(columns: dict[str, NDArray], name: str) -> int:
+    missing = sorted(set(COLUMNS) - set(columns))
+    extra = sorted(set(columns) - set(COLUMNS))
+    if missing or extra:
+        raise DatasetError(f"{name}: columns missing {missing} / unexpected {extra}")
+    rows = len(columns["push_index"])
+    for key, (dtype, shape, _) in COLUMNS.items():
+        col = columns[key]
+        if col.dtype != np.dtype(dtype) or col.shape != (rows, *shape):
+            raise DatasetError(
+                f"{name}: column {key} has dtype {col.dtype} shape {col.shape}, "
+                f"expected {np.dtype(dtype)} {(rows, *shape)}"
+            )
+    return rows
+
+
+def read_shard(
+    directory: str | Path, entry: dict[str, Any], fingerprint: str, *, verify: bool = True
+) -> dict[str, NDArray]:
+    """Load one shard, checking checksum, fingerprint, index, columns and row count.
+
+    Raises:
+        DatasetError: naming the shard, if anything does not match.
+    """
+    name = entry["name"]
+    path = Path(directory) / name
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise DatasetError(f"shard {name} cannot be read: {err.strerror}") from err
+    if verify and "sha256" in entry and _sha256(data) != entry["sha256"]:
+        raise DatasetError(f"shard {name} is corrupt: sha256 does not match the manifest")
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as err:
+        raise DatasetError(f"shard {name} is not a readable .npz file: {err}") from err
+    if str(arrays.pop("_fingerprint", "")) != fingerprint:
+        raise DatasetError(f"shard {name} belongs to a different dataset (fingerprint mismatch)")
+    if int(arrays.pop("_shard", -1)) != entry["index"]:
+        raise DatasetError(f"shard {name} holds the wrong shard index")
+    rows = _check_columns(arrays, f"shard {name}")
+    if rows != entry["rows"]:
+        raise DatasetError(f"shard {name} has {rows} rows, the manifest says {entry['rows']}")
+    return arrays
+
+
+def read_manifest(directory: str | Path) -> dict[str, Any]:
+    """Parse and check ``DIR/manifest.json``.
+
+    Raises:
+        DatasetError: if it is missing, unreadable, not this format or another schema.
+    """
+    path = Path(directory) / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError as err:
+        raise DatasetError(f"{directory} holds no {MANIFEST}: not a push dataset") from err
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DatasetError(f"{path} is corrupt: {err}") from err
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise DatasetError(f"{path} is not a {FORMAT} manifest")
+    if manifest.get("schema_version") != SCHEMA_VERSION:
+        raise DatasetError(
+            f"{path} has schema version {manifest.get('schema_version')}, "
+            f"this skillplan reads {SCHEMA_VERSION}"
+        )
+    return manifest
+
+
+def manifest_digest(directory: str | Path) -> str:
+    """sha256 of ``manifest.json`` (the dataset's identity for model cards)."""
+    return _sha256((Path(directory) / MANIFEST).read_bytes())
+
+
+def verify_dataset(directory: str | Path) -> dict[str, Any]:
+    """Check a complete dataset: every shard present, uncorrupted, rows exactly as requested.
+
+    Returns:
+        ``{"rows", "shards", "pushes"}``.
+
+    Raises:
+        DatasetError: naming the first problem (incomplete, a corrupt shard, ...).
+    """
+    root = Path(directory)
+    manifest = read_manifest(root)
+    entries = manifest["shards"]
+    if not manifest.get("complete") or len(entries) != manifest["num_shards"]:
+        raise DatasetError(
+            f"{root} is incomplete: {len(entries)} of {manifest['num_shards']} shards; "
+            "finish it with skillplan collect --resume"
+        )
+    k = 1 + manifest["noops_per_push"]
+    seen = 0
+    for entry in entries:
+        cols = read_shard(root, entry, manifest["fingerprint"])
+        first = entry["index"] * manifest["shard_size"]
+        count = len(cols["push_index"]) // k
+        expected = np.repeat(np.arange(first, first + count), k)
+        if not np.array_equal(cols["push_index"], expected) or not np.array_equal(
+            cols["variant"], np.tile(np.arange(k, dtype="<i1"), count)
+        ):
+            raise DatasetError(f"shard {entry['name']} does not hold pushes {first}..")
+        seen += len(cols["push_index"])
+    if seen != manifest["rows"]:
+        raise DatasetError(f"{root} holds {seen} rows, expected {manifest['rows']}")
+    return {"rows": seen, "shards": len(entries), "pushes": manifest["pushes"]}
+
+
+@dataclass(frozen=True)
+class PushDataset:
+    """Push transitions as torch tensors (the input of the skill-effect models, Sec. 8.5).
+
+    Poses are ``[N, 7]`` = position + quaternion xyzw. ``push`` concatenates the
+    end-effector start and end poses in the initial object frame, ``[N, 14]``.
+
+    Attributes:
+        initial_pose: ``[N, 7]`` object pose before the push (world).
+        push: ``[N, 14]`` push parameters (start pose, end pose; object frame).
+        final_pose: ``[N, 7]`` object pose after the push (world).
+        noop: ``[N]`` bool, synthetic no-op rows (App. E.4).
+        push_height: ``[N]`` nominal push height above the counter (m).
+        initial_resting, final_resting: ``[N]`` int64 resting-pose indices
+            (0 upright, 1 front, 2 back; ``-1`` none).
+        settled: ``[N]`` bool.
+        seed, push_index, variant: ``[N]`` int64 provenance of each row.
+        manifest: the dataset manifest (dict).
+    """
+
+    initial_pose: torch.Tensor
+    push: torch.Tensor
+    final_pose: torch.Tensor
+    noop: torch.Tensor
+    push_height: torch.Tensor
+    initial_resting: torch.Tensor
+    final_resting: torch.Tensor
+    settled: torch.Tensor
+    seed: torch.Tensor
+    push_index: torch.Tensor
+    variant: torch.Tensor
+    manifest: dict[str, Any]
+
+    def __len__(self) -> int:
+        return int(self.initial_pose.shape[0])
+
+    @property
+    def push_start(self) -> torch.Tensor:
+        """``[N, 7]`` end-effector start pose in the object frame."""
+        return self.push[:, :7]
+
+    @property
+    def push_end(self) -> torch.Tensor:
+        """``[N, 7]`` end-effector end pose in the object frame."""
+        return self.push[:, 7:]
+
+    def subset(self, index: torch.Tensor) -> PushDataset:
+        """Rows selected by a boolean mask or an index tensor."""
+        parts = {f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "manifest"}
+        return PushDataset(**parts, manifest=self.manifest)
+
+    def to(self, device: torch.device | str) -> PushDataset:
+        """Move every tensor to ``device``."""
+        parts = {
+            f.name: getattr(self, f.name).to(device) for f in fields(self) if f.name != "manifest"
+        }
+        return PushDataset(**parts, manifest=self.manifest)
+
+
+def load_columns(
+    directory: str | Path, split: str = "all", *, verify: bool = True
+) -> tuple[dict[str, NDArray], dict[str, Any]]:
+    """All columns of a complete dataset (or a split) as NumPy arrays, and its manifest.
+
+    Raises:
+        DatasetError: for an incomplete dataset or a corrupt/foreign shard (named).
+        ValueError: for an unknown split.
+    """
+    from skillplan._validation import check_choice
+
+    check_choice("split", split, ("all", "train", "val"))
+    root = Path(directory)
+    manifest = read_manifest(root)
+    if not manifest.get("complete"):
+        raise DatasetError(f"{root} is incomplete; finish it with skillplan collect --resume")
+    chosen = [e for e in manifest["shards"] if split == "all" or e["split"] == split]
+    if not chosen:
+        raise DatasetError(f"{root} has no {split} shards")
+    shards = [read_shard(root, e, manifest["fingerprint"], verify=verify) for e in chosen]
+    return {k: np.concatenate([s[k] for s in shards]) for k in COLUMNS}, manifest
+
+
+def load_dataset(
+    directory: str | Path,
+    split: str = "all",
+    *,
+    dtype: torch.dtype | None = None,
+    include_noops: bool = True,
+    verify: bool = True,
+) -> PushDataset:
+    """Load a complete dataset (or its ``train`` / ``val`` split) as torch tensors.
+
+    Args:
+        directory: the dataset directory.
+        split: ``"all"``, ``"train"`` or ``"val"`` (by the manifest's shard split).
+        dtype: floating dtype of poses and heights (default ``torch.float32``).
+        include_noops: keep the synthetic no-op rows.
+        verify: check every shard's sha256 against the manifest.
+
+    Raises:
+        DatasetError: for an incomplete dataset or a corrupt/foreign shard (named).
+        ValueError: for an unknown split.
+    """
+    import torch
+
+    cols, manifest = load_columns(directory, split, verify=verify)
+    if not include_noops:
+        keep = ~cols["noop"]
+        cols = {k: v[keep] for k, v in cols.items()}
+    fdt = torch.float32 if dtype is None else dtype
+
+    def f(name: str) -> torch.Tensor:
+        return torch.from_numpy(cols[name]).to(fdt)
+
+    def i(name: str) -> torch.Tensor:
+        return torch.from_numpy(cols[name].astype(np.int64))
+
+    return PushDataset(
+        initial_pose=f("initial_pose"),
+        push=torch.cat([f("push_start"), f("push_end")], dim=1),
+        final_pose=f("final_pose"),
+        noop=torch.from_numpy(cols["noop"].copy()),
+        push_height=f("push_height"),
+        initial_resting=i("initial_resting"),
+        final_resting=i("final_resting"),
+        settled=torch.from_numpy(cols["settled"].copy()),
+        seed=i("seed"),
+        push_index=i("push_index"),
+        variant=i("variant"),
+        manifest=manifest,
+    )
+
+
+def stale_temp_files(directory: Path) -> list[Path]:
+    """Leftover temp files of interrupted atomic writes (ours only, by name)."""
+    return sorted(p for p in directory.iterdir() if _TEMP.match(p.name))

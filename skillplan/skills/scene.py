@@ -1,0 +1,312 @@
+"""The PyBullet push scene: a counter, the generated cleaner bottle and a pusher (Sec. 8.5).
+
+The paper collects pushes with a motion-planned arm in Isaac Gym (App. E.2); here
+PyBullet stands in. The default pusher (``"ee"``) is the end effector alone: a
+sphere of the fingertip's radius, velocity-controlled along the push segment
+(its velocity is reset every step to the profile's velocity plus a correction of
+the tracking error, so contacts with the bottle are resolved by the solver as
+physical pushes, and the heavy sphere is effectively kinematic;
+:mod:`skillplan.skills.pushers`). ``"kuka"`` drives the KUKA iiwa's fingertip along
+the same segment by inverse kinematics (:mod:`skillplan.skills.kuka`).
+
+Each push starts from the same saved simulator state (``restoreState``), with a
+fixed time step, a fixed number of solver iterations and deterministic
+overlapping pairs, so a push replays bit for bit from its seed in any process.
+The bottle collides as the convex hull of its mesh, with its uniform-density
+centre of mass and principal inertia. After the push the pusher is withdrawn and
+the bottle settles. Pushes whose executed swept pusher misses the bottle's hull
+(an FCL test) leave it untouched and are not simulated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from skillplan._validation import check_choice
+from skillplan.skills._poses import quat_to_matrix
+from skillplan.skills._pybullet import pb
+from skillplan.skills.bottle import BottleGeometry, BottleSpec, classify_poses
+from skillplan.skills.noop import SweptVolumeCheck
+from skillplan.skills.pushers import Pusher, SpherePusher, push_profile
+from skillplan.skills.sampling import PushSample, PushSampling
+
+__all__ = ["PUSHERS", "PushResult", "PushScene", "SceneConfig", "SimSettings", "push_profile"]
+
+
+PUSHERS = ("ee", "kuka")
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Simulator settings (recorded in every dataset manifest).
+
+    The defaults were chosen by measurement: with ``time_step = 1/120`` and 10
+    solver iterations the slide/topple threshold heights match those of
+    ``1/480`` s and 20 iterations to within 1 cm over the friction range.
+
+    Attributes:
+        time_step: fixed step (s).
+        solver_iterations: PyBullet ``numSolverIterations``.
+        gravity: magnitude of gravity (m/s^2).
+        settle_linear, settle_angular: the bottle is at rest below these speeds
+            (m/s, rad/s) ...
+        settle_steps: ... for this many consecutive steps, in a resting pose.
+        max_settle_time: settling gives up after this long (s); the row is then
+            flagged ``settled = False``.
+        tracking_steps: the pusher corrects its position error over this many steps.
+        pusher_mass: mass of the end-effector sphere (kg), ten times the bottle's.
+    """
+
+    time_step: float = 1.0 / 120.0
+    solver_iterations: int = 10
+    gravity: float = 9.81
+    settle_linear: float = 5e-3
+    settle_angular: float = 5e-2
+    settle_steps: int = 3
+    max_settle_time: float = 2.0
+    tracking_steps: float = 2.0
+    pusher_mass: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.time_step <= 0.02:
+            raise ValueError(f"time_step must lie in (0, 0.02] s, got {self.time_step}")
+        if self.solver_iterations < 1 or self.settle_steps < 1:
+            raise ValueError("solver_iterations and settle_steps must be at least 1")
+        if min(self.settle_linear, self.settle_angular, self.max_settle_time) <= 0:
+            raise ValueError("settle thresholds and max_settle_time must be positive")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Everything that determines a push's outcome besides its seed.
+
+    Attributes:
+        pusher: ``"ee"`` (kinematic end effector) or ``"kuka"`` (KUKA iiwa by IK).
+        bottle: the bottle's dimensions and mass.
+        sampling: the push distribution and domain randomisation.
+        sim: simulator settings.
+        pusher_radius: radius of the fingertip sphere (m).
+        rolling_friction, spinning_friction: the bottle's rolling and torsional
+            friction; without them a nudged upright bottle can wobble around its
+            bottom rim for seconds (measured: unsettled after 2 s in 3 % of pushes
+            without, under 1 % with these values).
+        miss_margin: the FCL swept-volume checks (skipping missed pushes, no-op
+            augmentation) inflate the pusher by this much, covering the 1 mm
+            collision margin PyBullet puts around convex hulls.
+    """
+
+    pusher: str = "ee"
+    bottle: BottleSpec = field(default_factory=BottleSpec)
+    sampling: PushSampling = field(default_factory=PushSampling)
+    sim: SimSettings = field(default_factory=SimSettings)
+    pusher_radius: float = 0.01
+    rolling_friction: float = 0.001
+    spinning_friction: float = 0.003
+    miss_margin: float = 0.002
+
+    def __post_init__(self) -> None:
+        check_choice("pusher", self.pusher, PUSHERS)
+        if not 0 < self.pusher_radius < 0.05:
+            raise ValueError(f"pusher_radius must lie in (0, 0.05) m, got {self.pusher_radius}")
+        if min(self.rolling_friction, self.spinning_friction, self.miss_margin) < 0:
+            raise ValueError("rolling_friction, spinning_friction, miss_margin must be >= 0")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SceneConfig:
+        """Rebuild a config from ``dataclasses.asdict`` output (e.g. a dataset manifest)."""
+        try:
+            sampling: dict[str, Any] = {
+                k: tuple(v) if isinstance(v, list) else v for k, v in data["sampling"].items()
+            }
+            rest: dict[str, Any] = {
+                k: v for k, v in data.items() if k not in ("bottle", "sampling", "sim")
+            }
+            return cls(
+                bottle=BottleSpec(**data["bottle"]),
+                sampling=PushSampling(**sampling),
+                sim=SimSettings(**data["sim"]),
+                **rest,
+            )
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"scene description is not a SceneConfig: {err}") from err
+
+
+@dataclass(frozen=True, eq=False)
+class PushResult:
+    """Outcome of one simulated push.
+
+    Attributes:
+        final_pose: ``[7]`` world pose of the object frame after settling.
+        final_resting: resting-pose index of the final pose, ``-1`` if none.
+        steps: simulator steps taken (0 when the push missed and was not simulated).
+        settled: whether the bottle came to rest in time.
+        tracking_error: largest distance of the pusher's tip from the executed
+            segment during the push (m); large where the arm cannot follow it.
+    """
+
+    final_pose: NDArray[np.float64]
+    final_resting: int
+    steps: int
+    settled: bool
+    tracking_error: float
+
+
+class PushScene:
+    """A PyBullet ``DIRECT`` client holding the push scene; reused between pushes.
+
+    Args:
+        config: the scene.
+
+    Example:
+        >>> with PushScene(SceneConfig()) as scene:  # doctest: +SKIP
+        ...     result = scene.execute(sample_push(seed, scene.geometry, ...))
+    """
+
+    def __init__(self, config: SceneConfig) -> None:
+        self.config = config
+        self.geometry = BottleGeometry.build(config.bottle)
+        self.swept = SweptVolumeCheck(self.geometry, config.pusher_radius + config.miss_margin)
+        sim = config.sim
+        c = self._c = pb.connect(pb.DIRECT)
+        pb.setGravity(0.0, 0.0, -sim.gravity, physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=sim.time_step,
+            numSolverIterations=sim.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+        self.counter = pb.createMultiBody(0.0, plane, physicsClientId=c)
+        g = self.geometry
+        hull = pb.createCollisionShape(
+            pb.GEOM_MESH, vertices=(g.hull_vertices - g.center_mass).tolist(), physicsClientId=c
+        )
+        # The base frame is the centre-of-mass frame (vertices are given about it).
+        self.bottle = pb.createMultiBody(config.bottle.mass, hull, physicsClientId=c)
+        pb.changeDynamics(
+            self.bottle,
+            -1,
+            localInertiaDiagonal=g.inertia.tolist(),
+            lateralFriction=1.0,
+            restitution=0.0,
+            rollingFriction=config.rolling_friction,
+            spinningFriction=config.spinning_friction,
+            linearDamping=0.0,
+            angularDamping=0.0,
+            physicsClientId=c,
+        )
+        self.pusher: Pusher
+        if config.pusher == "ee":
+            self.pusher = SpherePusher(c, config.pusher_radius, sim, self.counter)
+        else:
+            from skillplan.skills.kuka import KukaPusher
+
+            self.pusher = KukaPusher(c, config.pusher_radius, sim, self.counter)
+        self._state = pb.saveState(physicsClientId=c)
+
+    @property
+    def client(self) -> int:
+        """The PyBullet client id."""
+        return self._c
+
+    # -- poses -------------------------------------------------------------------------
+    def place(self, pose: NDArray[np.float64], counter_friction: float | None = None) -> None:
+        """Restore the saved state and put the bottle at rest at world ``pose`` ``[7]``.
+
+        ``restoreState`` restores bodies, not the contact manifolds that Bullet keeps
+        between steps (with their warm-starting impulses), so a push could depend on
+        the previous one's final contacts (measured: 1 push in a few hundred). The
+        bottle is therefore first lifted clear and a collision pass drops every
+        contact point, making each push independent of what ran before.
+        """
+        c = self._c
+        pb.restoreState(self._state, physicsClientId=c)
+        pb.resetBasePositionAndOrientation(
+            self.bottle, (0.0, 0.0, 10.0), (0, 0, 0, 1), physicsClientId=c
+        )
+        pb.performCollisionDetection(physicsClientId=c)
+        if counter_friction is not None:
+            pb.changeDynamics(self.counter, -1, lateralFriction=counter_friction, physicsClientId=c)
+        com = pose[:3] + quat_to_matrix(pose[3:]) @ self.geometry.center_mass
+        pb.resetBasePositionAndOrientation(self.bottle, com, pose[3:], physicsClientId=c)
+        pb.resetBaseVelocity(self.bottle, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=c)
+
+    def object_pose(self) -> NDArray[np.float64]:
+        """Current world pose ``[7]`` of the bottle's object frame."""
+        com, quat = pb.getBasePositionAndOrientation(self.bottle, physicsClientId=self._c)
+        q = np.asarray(quat, dtype=np.float64)
+        return np.concatenate([np.asarray(com) - quat_to_matrix(q) @ self.geometry.center_mass, q])
+
+    def resting(self, pose: NDArray[np.float64]) -> int:
+        """Resting-pose index of world ``pose`` ``[7]`` (``-1``: none)."""
+        return int(classify_poses(pose[3:], list(self.geometry.poses), pose[2]))
+
+    # -- simulation --------------------------------------------------------------------
+    def settle(self, max_time: float | None = None) -> tuple[int, bool]:
+        """Step until the bottle rests in a resting pose; returns ``(steps, settled)``."""
+        sim = self.config.sim
+        limit = int(
+            np.ceil((sim.max_settle_time if max_time is None else max_time) / sim.time_step)
+        )
+        still = 0
+        for step in range(1, limit + 1):
+            pb.stepSimulation(physicsClientId=self._c)
+            lin, ang = pb.getBaseVelocity(self.bottle, physicsClientId=self._c)
+            slow = (
+                lin[0] ** 2 + lin[1] ** 2 + lin[2] ** 2 < sim.settle_linear**2
+                and ang[0] ** 2 + ang[1] ** 2 + ang[2] ** 2 < sim.settle_angular**2
+            )
+            still = still + 1 if slow else 0
+            if still >= sim.settle_steps and self.resting(self.object_pose()) >= 0:
+                return step, True
+        return limit, False
+
+    def execute(self, sample: PushSample) -> PushResult:
+        """Simulate the executed push of ``sample`` from the saved state."""
+        if not self.swept.hits(sample.initial_pose, sample.exec_start, sample.exec_end):
+            pose = sample.initial_pose.copy()
+            return PushResult(pose, sample.resting, 0, True, 0.0)
+        c, sim = self._c, self.config.sim
+        self.place(sample.initial_pose, sample.counter_friction)
+        pb.changeDynamics(
+            self.pusher.body,
+            self.pusher.link,
+            lateralFriction=sample.pusher_friction,
+            physicsClientId=c,
+        )
+        delta = sample.exec_end - sample.exec_start
+        distance = float(np.linalg.norm(delta))
+        u = delta / distance
+        arc = push_profile(distance, sample.speed, self.config.sampling.acceleration, sim.time_step)
+        speed = np.diff(arc, prepend=0.0) / sim.time_step
+        self.pusher.reset(sample.exec_start, sample.exec_quaternion)
+        error = self.pusher.follow(
+            sample.exec_start + arc[:, None] * u, speed[:, None] * u, sample.exec_quaternion
+        )
+        self.pusher.retract()
+        steps, settled = self.settle()
+        pose = self.object_pose()
+        return PushResult(pose, self.resting(pose), len(arc) + steps, settled, error)
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client."""
+        if self._c >= 0:
+            pb.disconnect(physicsClientId=self._c)
+            self._c = -1
+
+    def __enter__(self) -> PushScene:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

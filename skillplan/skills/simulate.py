@@ -1,0 +1,194 @@
+"""Dataset rows from push seeds: the simulation behind the collector and replay.
+
+:func:`simulate_pushes` turns push seeds into dataset rows (each simulated push
+followed by its no-op rows, App. E.4). :func:`run_jobs` runs many such batches in
+worker processes, one PyBullet ``DIRECT`` client each, built once and reused for
+all its pushes; workers exit on their own when their parent disappears (e.g.
+killed with ``SIGKILL``), so a killed collection leaves no stray processes.
+:func:`replay` re-simulates stored pushes from their recorded seeds.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import threading
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from skillplan.skills._poses import to_object_frame_batch
+from skillplan.skills.dataset import COLUMNS, DatasetError, read_manifest, read_shard
+from skillplan.skills.noop import sample_noops
+from skillplan.skills.sampling import sample_push
+from skillplan.skills.scene import PushScene, SceneConfig
+
+__all__ = ["GENERATOR", "Job", "replay", "run_jobs", "simulate_bare", "simulate_pushes"]
+
+GENERATOR = "skillplan-push/1"
+"""Version of the row generator (sampling, simulation, no-ops), part of every dataset's
+identity: bump it whenever a change alters the rows a seed produces, so that a dataset
+begun with older code is refused rather than resumed with different rows."""
+
+
+def simulate_pushes(
+    scene: PushScene, indices: Sequence[int], seeds: Sequence[int], noops: int
+) -> dict[str, NDArray]:
+    """Dataset rows for the given pushes: each simulated push, then its no-op rows.
+
+    Args:
+        scene: the simulator (its config gives the push distribution).
+        indices: push indices (recorded in the rows).
+        seeds: the pushes' seeds (``push_seed(dataset_seed, index)`` in a dataset).
+        noops: no-op rows per push.
+
+    Returns:
+        Columns of :data:`~skillplan.skills.dataset.COLUMNS`, ``len(indices) * (1 + noops)`` rows.
+    """
+    if len(indices) != len(seeds):
+        raise ValueError("indices and seeds must have the same length")
+    k = 1 + noops
+    n = len(seeds) * k
+    cols = {name: np.zeros((n, *shape), dtype) for name, (dtype, shape, _) in COLUMNS.items()}
+    start, end, quat = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4))  # world frame
+    cfg, geometry = scene.config, scene.geometry
+    for j, (i, seed) in enumerate(zip(indices, seeds, strict=True)):
+        sample = sample_push(seed, geometry, cfg.sampling, cfg.pusher_radius)
+        result = scene.execute(sample)
+        r = j * k
+        rows = slice(r, r + k)
+        cols["push_index"][rows] = i
+        cols["variant"][rows] = np.arange(k)
+        cols["seed"][rows] = sample.seed
+        cols["initial_pose"][rows] = sample.initial_pose
+        cols["initial_resting"][rows] = sample.resting
+        cols["counter_friction"][rows] = sample.counter_friction
+        cols["pusher_friction"][rows] = sample.pusher_friction
+        start[r], end[r], quat[r] = sample.start, sample.end, sample.quaternion
+        cols["push_height"][r] = sample.height
+        cols["final_pose"][r] = result.final_pose
+        cols["final_resting"][r] = result.final_resting
+        cols["settled"][r] = result.settled
+        cols["sim_steps"][r] = result.steps
+        cols["tracking_error"][r] = result.tracking_error
+        pushes = sample_noops(sample, noops, geometry, cfg.sampling, scene.swept, cfg.pusher_radius)
+        for v, push in enumerate(pushes, 1):
+            start[r + v], end[r + v], quat[r + v] = push.start, push.end, push.quaternion
+            cols["push_height"][r + v] = push.height
+        cols["noop"][r + 1 : r + k] = True
+        cols["final_pose"][r + 1 : r + k] = sample.initial_pose
+        cols["final_resting"][r + 1 : r + k] = sample.resting
+        cols["settled"][r + 1 : r + k] = True
+    cols["push_start"] = to_object_frame_batch(cols["initial_pose"], start, quat)
+    cols["push_end"] = to_object_frame_batch(cols["initial_pose"], end, quat)
+    return cols
+
+
+def simulate_bare(config: SceneConfig, seeds: Sequence[int]) -> int:
+    """Simulate pushes and nothing else (no no-ops, no rows): the raw simulation rate.
+
+    Builds its own scene (as a collector worker does) and returns the number of
+    pushes simulated; the benchmark of ``skillplan bench collect`` times it.
+    """
+    with PushScene(config) as scene:
+        for seed in seeds:
+            scene.execute(sample_push(seed, scene.geometry, config.sampling, config.pusher_radius))
+    return len(seeds)
+
+
+@dataclass(frozen=True)
+class Job:
+    """A batch of pushes for one worker call: a shard of a dataset."""
+
+    key: int
+    indices: tuple[int, ...]
+    seeds: tuple[int, ...]
+    noops: int
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _orphan_watchdog(parent: int) -> None:
+    """Exit the worker as soon as its parent is gone (e.g. killed with SIGKILL)."""
+    while os.getppid() == parent:
+        time.sleep(0.25)
+    os._exit(1)
+
+
+def _init_worker(config: SceneConfig, parent: int) -> None:
+    threading.Thread(target=_orphan_watchdog, args=(parent,), daemon=True).start()
+    _WORKER["scene"] = PushScene(config)
+
+
+def _run_job(job: Job) -> tuple[int, dict[str, NDArray]]:
+    return job.key, simulate_pushes(_WORKER["scene"], job.indices, job.seeds, job.noops)
+
+
+def run_jobs(
+    config: SceneConfig, jobs: Sequence[Job], workers: int
+) -> Iterator[tuple[int, dict[str, NDArray]]]:
+    """Simulate ``jobs``, yielding ``(job.key, rows)`` as they finish (in any order).
+
+    ``workers == 1`` runs in this process; otherwise a pool of ``workers``
+    processes (forked where the platform allows, else spawned).
+    """
+    if workers == 1:
+        with PushScene(config) as scene:
+            for job in jobs:
+                yield job.key, simulate_pushes(scene, job.indices, job.seeds, job.noops)
+        return
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context(method),
+        initializer=_init_worker,
+        initargs=(config, os.getpid()),
+    )
+    try:
+        futures = [pool.submit(_run_job, job) for job in jobs]
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def replay(directory: str | Path, push_indices: Iterable[int]) -> dict[str, NDArray]:
+    """Re-simulate stored pushes from their recorded seeds and the manifest's settings.
+
+    Args:
+        directory: a dataset (complete or not; the pushes' shards must be finished).
+        push_indices: which pushes.
+
+    Returns:
+        Their rows, recomputed; equal bit for bit to the stored rows when the
+        simulation is reproducible (same machine and PyBullet build).
+    """
+    root = Path(directory)
+    manifest = read_manifest(root)
+    ident = manifest["identity"]
+    if ident.get("generator") != GENERATOR:
+        raise DatasetError(
+            f"{root} was made by generator {ident.get('generator')!r}; "
+            f"this skillplan replays {GENERATOR!r}"
+        )
+    entries = {e["index"]: e for e in manifest["shards"]}
+    indices = [int(i) for i in push_indices]
+    shards: dict[int, dict[str, NDArray]] = {}
+    seeds = []
+    for i in indices:
+        k = i // ident["shard_size"]
+        if k not in entries:
+            raise DatasetError(f"push {i} is not in a finished shard of {root}")
+        if k not in shards:
+            shards[k] = read_shard(root, entries[k], manifest["fingerprint"])
+        cols = shards[k]
+        seeds.append(int(cols["seed"][(cols["push_index"] == i) & (cols["variant"] == 0)][0]))
+    with PushScene(SceneConfig.from_dict(ident["scene"])) as scene:
+        return simulate_pushes(scene, indices, seeds, ident["noops_per_push"])

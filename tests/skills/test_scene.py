@@ -1,0 +1,261 @@
+"""The generated bottle, its resting poses, the push skill and its determinism.
+
+Independent references: trimesh's own stable-pose analysis, PyBullet drop tests and
+closest-point queries, the quasi-static tipping condition of a pushed box.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from skillplan.skills._poses import ee_quaternion, quat_to_matrix
+from skillplan.skills._pybullet import pb
+from skillplan.skills.bottle import (
+    POSE_NAMES,
+    BottleGeometry,
+    BottleSpec,
+    classify_poses,
+    make_bottle_mesh,
+    resting_poses,
+)
+from skillplan.skills.sampling import (
+    push_from_object_frame,
+    push_seed,
+    randomized_push,
+    sample_push,
+)
+from skillplan.skills.scene import PushScene, SceneConfig, SimSettings, push_profile
+
+DATA = Path(__file__).resolve().parents[2] / "data"
+UPRIGHT = np.array([0.68, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def scene():
+    with PushScene(SceneConfig()) as s:
+        yield s
+
+
+def broadside_push(geometry, height, mu, *, lateral=0.0, axis="y"):
+    """A push of the upright bottle at ``height`` against a flat face (y) or narrow end (x)."""
+    if axis == "y":
+        start = np.array([lateral, -0.025 - 0.03, height])
+        step, q = np.array([0.0, 0.14, 0.0]), ee_quaternion(np.pi / 2)
+    else:
+        start = np.array([-0.04 - 0.03, lateral, height])
+        step, q = np.array([0.14, 0.0, 0.0]), ee_quaternion(0.0)
+    return push_from_object_frame(
+        geometry,
+        UPRIGHT,
+        np.r_[start, q],
+        np.r_[start + step, q],
+        counter_friction=mu,
+        pusher_friction=0.35,
+        speed=0.15,
+    )
+
+
+def test_bottle_mesh_is_watertight_sized_and_deterministic():
+    mesh = make_bottle_mesh()
+    assert mesh.is_watertight and mesh.body_count == 1
+    np.testing.assert_allclose(mesh.extents, [0.08, 0.05, 0.25], atol=1e-9)
+    again = make_bottle_mesh()
+    np.testing.assert_array_equal(mesh.vertices, again.vertices)
+    np.testing.assert_array_equal(mesh.faces, again.faces)
+
+
+def test_saved_bottle_mesh_matches_the_generator():
+    saved = trimesh.load(DATA / "bottle.obj", process=False)
+    fresh = make_bottle_mesh()
+    assert saved.faces.shape == fresh.faces.shape
+    np.testing.assert_allclose(saved.vertices, fresh.vertices, atol=1e-8)
+
+
+def test_three_stable_poses_by_geometry_agree_with_trimesh():
+    mesh = make_bottle_mesh()
+    poses = resting_poses(mesh, count=10)
+    assert [p.name for p in poses] == list(POSE_NAMES)  # no other hull facet is stable
+    np.testing.assert_allclose(poses[0].normal, [0, 0, -1], atol=1e-9)
+    np.testing.assert_allclose(poses[1].normal, [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(poses[2].normal, [0, -1, 0], atol=1e-9)
+    assert poses[0].height == pytest.approx(0.0, abs=1e-9)
+    assert poses[1].height == pytest.approx(0.025, abs=1e-9)
+    # trimesh's drop-probability analysis finds the same three supports; it ranks
+    # upright last, which is why the poses are selected by geometry instead.
+    transforms, probs = trimesh.poses.compute_stable_poses(mesh)
+    normals = np.array([t[:3, :3].T @ [0.0, 0.0, -1.0] for t in transforms])
+    assert len(normals) == 3
+    for p in poses:
+        assert np.abs(normals @ p.normal).max() > 1 - 1e-6
+    upright = int(np.argmax(normals @ [0.0, 0.0, -1.0]))
+    assert probs[upright] == probs.min()
+
+
+def test_each_resting_pose_stays_put_in_pybullet(scene):
+    geometry = scene.geometry
+    for k, rest in enumerate(geometry.poses):
+        pose = np.r_[0.7, 0.05, rest.height, rest.quaternion]
+        scene.place(pose)
+        scene.settle(max_time=1.5)
+        final = scene.object_pose()
+        assert classify_poses(final[3:], list(geometry.poses), final[2]) == k
+        assert np.linalg.norm(final[:2] - pose[:2]) < 1e-3
+        cos = abs(float(np.dot(final[3:], pose[3:])))
+        assert 2 * np.degrees(np.arccos(min(cos, 1.0))) < 1.0
+
+
+def test_pybullet_drops_land_in_the_three_poses(scene):
+    rng = np.random.default_rng(0)
+    quats = rng.standard_normal((40, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    outcomes = []
+    for q in quats:
+        scene.place(np.r_[0.7, 0.0, 0.3, q], counter_friction=0.5)
+        scene.settle(max_time=4.0)
+        outcomes.append(scene.resting(scene.object_pose()))
+    counts = np.bincount(np.array(outcomes) + 1, minlength=4)
+    assert counts[0] == 0, f"drops ending in no resting pose: {counts}"
+    assert counts[2] > 10 and counts[3] > 10  # both flat sides are common landings
+
+
+def test_low_push_slides_high_push_topples(scene):
+    g = scene.geometry
+    low = scene.execute(broadside_push(g, 0.02, 0.5))
+    assert low.settled and low.final_resting == 0
+    assert np.linalg.norm(low.final_pose[:2] - UPRIGHT[:2]) > 0.05  # it slid
+    high = scene.execute(broadside_push(g, 0.15, 0.5))
+    assert high.settled and high.final_resting == 1  # toppled forward onto its +y face
+
+
+def test_randomised_pushes_low_slide_middle_split_high_topple(scene):
+    g, cfg = scene.geometry, scene.config
+    # Face-on central pushes; with counter friction uniform in [0.3, 0.7] the
+    # quasi-static tipping height 0.025 / mu spans 0.036 .. 0.083 m, and h = 0.05
+    # topples exactly when mu > 0.5: half of the time.
+    toppled = {}
+    for height in (0.02, 0.05, 0.15):
+        start, end = broadside_push(g, height, 0.5).object_frame()
+        outcomes = []
+        for seed in range(40):
+            push = randomized_push(g, cfg.sampling, UPRIGHT, start, end, cfg.pusher_radius, seed)
+            lo, hi = cfg.sampling.counter_friction
+            assert lo <= push.counter_friction <= hi
+            outcomes.append(scene.execute(push).final_resting != 0)
+        toppled[height] = float(np.mean(outcomes))
+    assert toppled[0.02] == 0.0 and toppled[0.15] == 1.0
+    assert 0.25 <= toppled[0.05] <= 0.75, toppled
+    again = randomized_push(g, cfg.sampling, UPRIGHT, start, end, cfg.pusher_radius, 39)
+    assert np.array_equal(again.exec_end, push.exec_end)
+
+
+@pytest.mark.parametrize("mu", [0.4, 0.6])
+def test_tipping_height_follows_the_quasi_static_condition(scene, mu):
+    # A box of half-depth b pushed at height h on a counter with friction mu slides
+    # while mu m g h < m g b and tips over its front edge beyond h* = b / mu.
+    h_star = 0.025 / mu
+    g = scene.geometry
+    assert scene.execute(broadside_push(g, h_star - 0.015, mu)).final_resting == 0
+    assert scene.execute(broadside_push(g, h_star + 0.015, mu)).final_resting in (1, 2)
+    # across the narrow end the lever arm is the half-width 0.04 m; the toppled
+    # bottle rolls off its seam onto a flat side.
+    h_star = 0.04 / mu
+    assert (
+        scene.execute(broadside_push(g, h_star - 0.015, mu, axis="x", lateral=2e-3)).final_resting
+        == 0
+    )
+    end = scene.execute(broadside_push(g, h_star + 0.02, mu, axis="x", lateral=2e-3))
+    assert end.settled and end.final_resting in (1, 2)
+
+
+def test_missed_push_is_not_simulated_and_fcl_agrees_with_pybullet(scene):
+    g, cfg = scene.geometry, scene.config
+    c = pb.connect(pb.DIRECT)  # PyBullet's own distance queries, in a client of their own
+    hull = pb.createCollisionShape(
+        pb.GEOM_MESH, vertices=(g.hull_vertices - g.center_mass).tolist(), physicsClientId=c
+    )
+    bottle = pb.createMultiBody(0.0, hull, physicsClientId=c)
+    sphere = pb.createCollisionShape(pb.GEOM_SPHERE, radius=cfg.pusher_radius, physicsClientId=c)
+    ball = pb.createMultiBody(0.0, sphere, basePosition=(0, 0, -3), physicsClientId=c)
+    hits = misses = 0
+    for i in range(60):
+        s = sample_push(push_seed(7, i), g, cfg.sampling, cfg.pusher_radius)
+        com = s.initial_pose[:3] + quat_to_matrix(s.initial_pose[3:]) @ g.center_mass
+        pb.resetBasePositionAndOrientation(bottle, com, s.initial_pose[3:], physicsClientId=c)
+        gaps = []
+        for t in np.linspace(0.0, 1.0, 200):
+            p = s.exec_start + t * (s.exec_end - s.exec_start)
+            pb.resetBasePositionAndOrientation(ball, p, (0, 0, 0, 1), physicsClientId=c)
+            pts = pb.getClosestPoints(bottle, ball, 0.05, physicsClientId=c)
+            gaps.append(min((pt[8] for pt in pts), default=0.05))
+        if scene.swept.hits(s.initial_pose, s.exec_start, s.exec_end):
+            hits += 1  # the check inflates the pusher by miss_margin
+            assert min(gaps) < cfg.miss_margin + 1e-4
+        else:
+            misses += 1
+            assert min(gaps) > -1e-4  # no contact anywhere along the segment
+            result = scene.execute(s)
+            assert result.steps == 0 and np.array_equal(result.final_pose, s.initial_pose)
+    pb.disconnect(physicsClientId=c)
+    assert hits > 20 and misses > 5
+
+
+def test_push_replays_bit_for_bit_whatever_ran_before():
+    # Pushes 200..209 of seed 0 in one scene, in order, and each in a fresh scene.
+    # Push 205 depended on push 204's leftover contact points before PushScene.place
+    # cleared them (restoreState does not restore Bullet's contact manifolds).
+    cfg = SceneConfig()
+    with PushScene(cfg) as scene:
+        g = scene.geometry
+        samples = [sample_push(push_seed(0, i), g, cfg.sampling, 0.01) for i in range(200, 210)]
+        in_sequence = [scene.execute(s) for s in samples]
+    assert sum(r.steps > 0 for r in in_sequence) >= 5
+    for s, r in zip(samples, in_sequence, strict=True):
+        with PushScene(cfg) as fresh:
+            alone = fresh.execute(s)
+        assert np.array_equal(alone.final_pose, r.final_pose) and alone.steps == r.steps
+
+
+def test_push_profile_is_a_trapezoid():
+    dt = 1 / 120
+    s = push_profile(0.2, 0.15, 1.0, dt)
+    assert s[-1] == 0.2 and np.all(np.diff(s) >= 0)
+    v = np.diff(s, prepend=0.0) / dt
+    assert v.max() <= 0.15 + 1e-9
+    assert (np.abs(np.diff(v)) / dt)[:-1].max() <= 1.0 + 1e-6  # |a| <= 1 m/s^2
+    short = push_profile(0.005, 0.15, 1.0, dt)  # too short to cruise: a triangle
+    assert short[-1] == 0.005 and (np.diff(short, prepend=0.0) / dt).max() < 0.15
+
+
+def test_kuka_pushes_slide_and_topple_like_the_end_effector():
+    with PushScene(SceneConfig(pusher="kuka")) as kuka:
+        g = kuka.geometry
+        push = broadside_push(g, 0.15, 0.5)
+        kuka.pusher.reset(push.exec_start, push.exec_quaternion)
+        tip, _ = kuka.pusher.tip_pose()  # PyBullet's FK of the IK solution
+        assert np.linalg.norm(tip - push.exec_start) < 1e-4
+        low = kuka.execute(broadside_push(g, 0.02, 0.5))
+        high = kuka.execute(push)
+    assert low.final_resting == 0 and low.tracking_error < 5e-3
+    assert high.final_resting in (1, 2) and high.tracking_error < 5e-3
+
+
+def test_bad_scene_input_raises():
+    with pytest.raises(ValueError, match="unknown pusher"):
+        SceneConfig(pusher="ur5")
+    with pytest.raises(ValueError, match="time_step"):
+        SimSettings(time_step=0.1)
+    with pytest.raises(ValueError, match="depth"):
+        BottleSpec(depth=0.1)
+    with pytest.raises(ValueError, match="SceneConfig"):
+        SceneConfig.from_dict({"pusher": "ee"})
+
+
+def test_geometry_is_cached_and_consistent():
+    g = BottleGeometry.build()
+    assert g is BottleGeometry.build(BottleSpec())
+    assert g.inertia.shape == (3,) and np.all(g.inertia > 0)
+    assert g.center_mass[2] == pytest.approx(0.1, abs=0.01)
