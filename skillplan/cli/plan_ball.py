@@ -1,0 +1,104 @@
+"""``skillplan plan ball``: ball rolling past a noise amplifier (paper Sec. 8.2)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import typer
+
+from skillplan.cli.common import (
+    DeviceOption,
+    FigureOption,
+    JsonOption,
+    RerunOption,
+    SeedOption,
+    check_device,
+    emit,
+    plan_app,
+    seed_everything,
+)
+
+
+@plan_app.command("ball")
+def ball(
+    objective: Annotated[
+        str, typer.Option(help="kl, ce (I-projection), logpdf or deterministic (point planners).")
+    ] = "kl",
+    rollouts: Annotated[
+        int, typer.Option(help="Stochastic rollouts for the evaluation (split over point plans).")
+    ] = 500,
+    goal_samples: Annotated[
+        int, typer.Option(help="Goal samples (one plan each) for logpdf / deterministic.")
+    ] = 50,
+    horizon: Annotated[int, typer.Option(help="Passive steps after the launch.")] = 100,
+    goal_mean: Annotated[
+        tuple[float, float] | None, typer.Option(help="Goal mean X Y (default: the scene's).")
+    ] = None,
+    goal_cov: Annotated[
+        tuple[float, float, float, float] | None,
+        typer.Option(help="Goal covariance, row-major S11 S12 S21 S22 (default: the scene's)."),
+    ] = None,
+    cem_iterations: Annotated[int, typer.Option(help="CEM iterations I.")] = 50,
+    cem_samples: Annotated[int, typer.Option(help="CEM samples per iteration N.")] = 500,
+    cem_elites: Annotated[int, typer.Option(help="CEM elites K.")] = 20,
+    cem_init_variance: Annotated[
+        float, typer.Option(help="Initial CEM sampling variance sigma_0^2.")
+    ] = 0.8,
+    velocity_frame: Annotated[
+        str, typer.Option(help="Launch-velocity coordinates CEM searches: aim or world.")
+    ] = "aim",
+    reduced: Annotated[
+        bool, typer.Option(help="Fast test settings (overrides the CEM / sample options).")
+    ] = False,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar over the plans.")] = True,
+    seed: SeedOption = 0,
+    device: DeviceOption = "cpu",
+    json_path: JsonOption = None,
+    rerun: RerunOption = None,
+    figure: FigureOption = None,
+) -> None:
+    """Plan the launch of a ball to a Gaussian goal past a noise amplifier.
+
+    Prints kl_to_goal = KL(fit || goal) of a Gaussian fitted to the terminal
+    positions of the stochastic rollouts, next to the paper's value.
+
+    Examples:
+
+      skillplan plan ball --objective kl --json ball-kl.json --figure ball-kl.png
+
+      skillplan plan ball --objective ce --rerun ball-ce.rrd
+
+      skillplan plan ball --objective logpdf --goal-samples 50 --rollouts 500
+
+      skillplan plan ball --objective deterministic --reduced
+
+      skillplan plan ball --goal-mean 10 0.5 --goal-cov 0.04 0 0 0.01
+    """
+    from skillplan.tasks import ball as task
+
+    if check_device(device).type != "cpu":
+        raise ValueError("the ball task runs on the CPU (float64; CEM samples on the CPU)")
+    seed_everything(seed)
+    settings: dict[str, Any] = {
+        "objective": objective,
+        "rollouts": rollouts,
+        "velocity_frame": velocity_frame,
+    }
+    if goal_mean is not None:
+        settings["goal_mean"] = tuple(goal_mean)
+    if goal_cov is not None:
+        settings["goal_covariance"] = (tuple(goal_cov[:2]), tuple(goal_cov[2:]))
+    if reduced:
+        config = task.Config.reduced(**settings)
+    else:
+        config = task.Config(
+            **settings,
+            goal_samples=goal_samples,
+            horizon=horizon,
+            cem_iterations=cem_iterations,
+            cem_samples=cem_samples,
+            cem_elites=cem_elites,
+            cem_init_variance=cem_init_variance,
+        )
+    report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)
+    emit(report, json_path)
