@@ -1,0 +1,112 @@
+"""``skillplan plan dubins``: the planar navigation task of the paper's Sec. 8.1."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import typer
+
+from skillplan.cli.common import (
+    DeviceOption,
+    FigureOption,
+    JsonOption,
+    RerunOption,
+    SeedOption,
+    check_device,
+    emit,
+    plan_app,
+)
+
+
+def _numbers(name: str, text: str | None, size: int) -> tuple[float, ...] | None:
+    """Parse ``"a,b,c"`` into ``size`` floats (``None`` passes through)."""
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{name} must be {size} comma-separated numbers, got {text!r}") from None
+    if len(values) != size:
+        raise ValueError(f"{name} must be {size} comma-separated numbers, got {text!r}")
+    return values
+
+
+@plan_app.command("dubins")
+def dubins(
+    goal: Annotated[
+        str,
+        typer.Option(help="Goal family: uniform, dirac, gaussian, truncated, classifier, gmm."),
+    ] = "uniform",
+    projection: Annotated[
+        str | None,
+        typer.Option(
+            help="I or M (default: M for uniform/dirac/truncated, I for gaussian/classifier/gmm)."
+        ),
+    ] = None,
+    beta: Annotated[float, typer.Option(help="Unscented sigma-point spread (paper: 2).")] = 2.0,
+    iterations: Annotated[
+        int | None, typer.Option(help="NLP iterations (default: 200, the paper's; 60 reduced).")
+    ] = None,
+    backend: Annotated[str, typer.Option(help="NLP backend: SLSQP or trust-constr.")] = "SLSQP",
+    init_route: Annotated[
+        str,
+        typer.Option(
+            help="Seed route: auto (multi-start, keep the cheapest feasible plan), gap or above."
+        ),
+    ] = "auto",
+    init_mode: Annotated[
+        int, typer.Option(help="GMM mode (0 or 1) the seed drives to (I-projection picks it).")
+    ] = 0,
+    start: Annotated[
+        str | None, typer.Option(help="Start mean 'x,y,phi' (default: the map's).")
+    ] = None,
+    goal_center: Annotated[
+        str | None, typer.Option(help="Goal centre 'x,y' (default: the map's).")
+    ] = None,
+    goal_cov: Annotated[
+        str | None, typer.Option(help="Gaussian goal covariance 'a,b,c,d' (row-major 2x2).")
+    ] = None,
+    reduced: Annotated[
+        bool,
+        typer.Option(help="Fast setting: T = 15, 60 iterations, a half-scale map, psi_max 1.2."),
+    ] = False,
+    seed: SeedOption = 0,
+    device: DeviceOption = "cpu",
+    json_path: JsonOption = None,
+    rerun: RerunOption = None,
+    figure: FigureOption = None,
+) -> None:
+    """Plan the Dubins car to a goal distribution among circular obstacles (paper Sec. 8.1).
+
+    Examples:
+
+      skillplan plan dubins --goal uniform --figure uniform.png
+
+      skillplan plan dubins --goal dirac --beta 0.2 --json narrow.json
+
+      skillplan plan dubins --goal gmm --projection M --rerun gmm.rrd
+
+      skillplan plan dubins --goal gmm --init-mode 1 --backend trust-constr
+    """
+    from skillplan.cli.common import seed_everything
+    from skillplan.tasks.dubins import Config, run
+
+    if check_device(device).type != "cpu":
+        raise ValueError("the dubins task runs on the CPU (its NLP backends are SciPy's)")
+    cov = _numbers("--goal-cov", goal_cov, 4)
+    settings: dict[str, Any] = {
+        "goal": goal,
+        "projection": projection,
+        "beta": beta,
+        "backend": backend,
+        "init_route": init_route,
+        "init_mode": init_mode,
+        "start": _numbers("--start", start, 3),
+        "goal_center": _numbers("--goal-center", goal_center, 2),
+        "goal_covariance": None if cov is None else ((cov[0], cov[1]), (cov[2], cov[3])),
+    }
+    if iterations is not None:
+        settings["iterations"] = iterations
+    config = Config.reduced(**settings) if reduced else Config(**settings)
+    seed_everything(seed)
+    emit(run(config, seed=seed, rerun=rerun, progress=True, figure=figure), json_path)
