@@ -205,8 +205,15 @@ class Propagator(Protocol):
     def points(self, mean: Tensor, scale_tril: Tensor) -> tuple[Tensor, Tensor]: ...
 
     def propagate(
-        self, mean: Tensor, scale_tril: Tensor, action: Tensor, dynamics: Dynamics
-    ) -> tuple[Tensor, Tensor]: ...
+        self,
+        mean: Tensor,
+        scale_tril: Tensor,
+        action: Tensor,
+        dynamics: Dynamics,
+        points: tuple[Tensor, Tensor] | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """One step; ``points`` are this belief's ``points(mean, scale_tril)`` if known."""
+        ...
 
 
 class UnscentedTransform:
@@ -242,10 +249,15 @@ class UnscentedTransform:
         return mean, cov
 
     def propagate(
-        self, mean: Tensor, scale_tril: Tensor, action: Tensor, dynamics: Dynamics
+        self,
+        mean: Tensor,
+        scale_tril: Tensor,
+        action: Tensor,
+        dynamics: Dynamics,
+        points: tuple[Tensor, Tensor] | None = None,
     ) -> tuple[Tensor, Tensor]:
         """One step for ``(mean [..., n], scale_tril [..., n, n])`` under ``action [..., m]``."""
-        points, weights = self.points(mean, scale_tril)
+        points, weights = points or self.points(mean, scale_tril)
         moved = dynamics(points, action.unsqueeze(-2))  # [..., P, n]
         new_mean, cov = self.transform(moved, weights)
         noise = dynamics.process_noise(mean, action)
@@ -270,7 +282,12 @@ class MeanOnly:
         return mean.unsqueeze(-2), mean.new_ones(1)
 
     def propagate(
-        self, mean: Tensor, scale_tril: Tensor, action: Tensor, dynamics: Dynamics
+        self,
+        mean: Tensor,
+        scale_tril: Tensor,
+        action: Tensor,
+        dynamics: Dynamics,
+        points: tuple[Tensor, Tensor] | None = None,
     ) -> tuple[Tensor, Tensor]:
         new_mean = dynamics(mean, action)
         return new_mean, scale_tril.expand(*new_mean.shape, new_mean.shape[-1])
@@ -297,8 +314,9 @@ def rollout(
     tril = belief0._unbroadcasted_scale_tril.expand(*batch, n, n)
     means, trils, points = [mean], [tril], []
     for t in range(actions.shape[-2]):
-        points.append(propagator.points(mean, tril)[0])
-        mean, tril = propagator.propagate(mean, tril, actions[..., t, :], dynamics)
+        current = propagator.points(mean, tril)
+        points.append(current[0])
+        mean, tril = propagator.propagate(mean, tril, actions[..., t, :], dynamics, current)
         means.append(mean)
         trils.append(tril)
     final_points, weights = propagator.points(mean, tril)
