@@ -248,21 +248,26 @@ def _ce_moments_gaussian(a: Distribution, b: Gaussian) -> Tensor | Any:
     Gaussian and mixtures; returns ``NotImplemented`` when ``a`` lacks moments.
     """
     try:
-        mean_a, cov_a = a.mean, a.covariance_matrix  # type: ignore[attr-defined]
+        mean_a = a.mean
+        cov_a = None if isinstance(a, Gaussian) else a.covariance_matrix  # type: ignore[attr-defined]
     except (NotImplementedError, AttributeError):
         return NotImplemented
     n = b.event_shape[0]
     if mean_a.shape[-1] != n:
         raise ValueError(f"event sizes differ: {mean_a.shape[-1]} vs {n}")
-    L = b._unbroadcasted_scale_tril
-    diff = (mean_a - b.loc).unsqueeze(-1)  # [..., n, 1]
-    shape = torch.broadcast_shapes(diff.shape[:-2], cov_a.shape[:-2], L.shape[:-2])
-    L = L.expand(*shape, n, n)
-    maha = torch.linalg.solve_triangular(L, diff.expand(*shape, n, 1), upper=False)
-    # tr(S^-1 C) = ||L^-1 C^(1/2)||^2; use tr(L^-1 C L^-T) without a square root of C.
-    inv_l_c = torch.linalg.solve_triangular(L, cov_a.expand(*shape, n, n), upper=False)
-    trace = (
-        torch.linalg.solve_triangular(L, inv_l_c.mT, upper=False).diagonal(dim1=-2, dim2=-1).sum(-1)
-    )
+    L = b._unbroadcasted_scale_tril  # broadcasts in the solves; never expanded
+    maha = torch.linalg.solve_triangular(L, (mean_a - b.loc).unsqueeze(-1), upper=False)
+    if isinstance(a, Gaussian):  # tr(S^-1 A A^T) = ||L^-1 A||_F^2 from a's Cholesky factor A
+        root = torch.linalg.solve_triangular(L, a._unbroadcasted_scale_tril, upper=False)
+        trace = root.pow(2).sum((-2, -1))
+    else:  # tr(L^-T L^-1 C) without a square root of C (C may be singular: Dirac)
+        assert cov_a is not None
+        inv_l_c = torch.linalg.solve_triangular(L, cov_a, upper=False)
+        trace = (
+            torch.linalg.solve_triangular(L, inv_l_c.mT, upper=False)
+            .diagonal(dim1=-2, dim2=-1)
+            .sum(-1)
+        )
     half_log_det = L.diagonal(dim1=-2, dim2=-1).log().sum(-1)
-    return 0.5 * (n * math.log(2 * math.pi) + trace + maha.pow(2).sum((-2, -1))) + half_log_det
+    value = 0.5 * (n * math.log(2 * math.pi) + trace + maha.pow(2).sum((-2, -1))) + half_log_det
+    return value.expand(torch.broadcast_shapes(a.batch_shape, b.batch_shape))

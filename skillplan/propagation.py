@@ -79,6 +79,13 @@ class GaussianBelief(Gaussian):
     """
 
     def __init__(self, mean: Tensor, scale_tril: Tensor, validate_args: bool | None = None) -> None:
+        if validate_args is False and mean.shape[:-1] == scale_tril.shape[:-2]:
+            # hot path (every rollout step builds one): shapes already agree, so skip
+            # MultivariateNormal's broadcasting, which costs ~0.5 ms per construction
+            self.loc = mean
+            self.scale_tril = self._unbroadcasted_scale_tril = scale_tril
+            Distribution.__init__(self, mean.shape[:-1], mean.shape[-1:], validate_args=False)
+            return
         super().__init__(mean, scale_tril=scale_tril, validate_args=validate_args)
 
     @classmethod
@@ -257,8 +264,8 @@ class UnscentedTransform:
         points: tuple[Tensor, Tensor] | None = None,
     ) -> tuple[Tensor, Tensor]:
         """One step for ``(mean [..., n], scale_tril [..., n, n])`` under ``action [..., m]``."""
-        points, weights = points or self.points(mean, scale_tril)
-        moved = dynamics(points, action.unsqueeze(-2))  # [..., P, n]
+        sigma, weights = points or self.points(mean, scale_tril)
+        moved = dynamics(sigma, action.unsqueeze(-2))  # [..., P, n]
         new_mean, cov = self.transform(moved, weights)
         noise = dynamics.process_noise(mean, action)
         if noise is not None:
