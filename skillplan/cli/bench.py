@@ -23,3 +23,25 @@ def core(
 
     seed_everything(seed)
     emit(bench_core(quick=quick, seed=seed), json_path)
+
+
+@bench_app.command("plan")
+def plan(
+    task: Annotated[
+        list[str] | None,
+        typer.Option(help="Task(s) to time (repeatable); default: every registered task."),
+    ] = None,
+    quick: Annotated[bool, typer.Option(help="Reduced settings (a smoke test).")] = False,
+    seed: SeedOption = 0,
+    json_path: JsonOption = None,
+) -> None:
+    """Plan times at the paper's settings for the analytic tasks.
+
+    Example: skillplan bench plan --task dubins --task ball --json bench-plan.json
+    """
+    from skillplan.tasks import TASKS, get_task
+
+    seed_everything(seed)
+    names = task or list(TASKS)
+    report = {name: get_task(name).benchmark(quick=quick) for name in names}
+    emit({**report, "seed": seed}, json_path)

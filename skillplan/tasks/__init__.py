@@ -16,7 +16,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-TASKS = ("dubins", "ball", "intercept", "arm")
+TASKS = ("dubins", "ball", "intercept")
 
 
 def get_task(name: str) -> ModuleType:
