@@ -1,0 +1,91 @@
+"""``skillplan train``: fit a push skill-effect model to a dataset (Sec. 8.5, App. E.3)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from skillplan.cli.common import DeviceOption, JsonOption, SeedOption, app, check_device, emit
+
+
+def _collect_command(manifest: dict, data: Path) -> str:
+    scene = manifest["scene"]
+    return (
+        f"skillplan collect --out {data} --pushes {manifest['pushes']} "
+        f"--shard-size {manifest['shard_size']} --noops {manifest['noops_per_push']} "
+        f"--pusher {scene['pusher']} --seed {manifest['seed']}"
+    )
+
+
+@app.command("train")
+def train(
+    data: Annotated[
+        Path, typer.Option("--data", help="Push dataset directory (skillplan collect).")
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", help="Checkpoint (.safetensors); the card goes beside it.")
+    ],
+    model: Annotated[str, typer.Option("--model", help="mdn or regressor.")] = "mdn",
+    components: Annotated[
+        int, typer.Option("--components", help="Mixture components K (mdn; 1 for regressor).")
+    ] = 2,
+    config: Annotated[
+        Path | None, typer.Option("--config", help="Training TOML, e.g. training/mdn2.toml.")
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite an existing checkpoint.")
+    ] = False,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    seed: SeedOption = 0,
+    device: DeviceOption = "cpu",
+    json_path: JsonOption = None,
+) -> None:
+    """Train an SE(3) mixture density network or a point regressor; write safetensors + card.
+
+    Examples:
+
+      skillplan train --data /tmp/push-8k --model mdn --components 2
+      --config training/mdn2.toml --out data/models/push-mdn2.safetensors
+
+      skillplan train --data /tmp/push-8k --model mdn --components 1
+      --config training/mdn1.toml --out /tmp/mdn1.safetensors --json mdn1.json
+
+      skillplan train --data /tmp/push-8k --model regressor
+      --config training/regressor.toml --out /tmp/reg.safetensors --force
+    """
+    from skillplan.cli.common import seed_everything
+    from skillplan.io import atomic_write_json
+    from skillplan.skills.checkpoint import card_path, save_model
+    from skillplan.skills.dataset import read_manifest
+    from skillplan.skills.models import ModelSpec
+    from skillplan.skills.train import load_config
+    from skillplan.skills.train import train as run_train
+
+    if model == "regressor" and components == 2:
+        components = 1  # the default K applies to MDNs only
+    options, train_config = load_config(config)
+    spec = ModelSpec(kind=model, components=components, **options)
+    dev = check_device(device)
+    if out.suffix != ".safetensors":
+        raise ValueError(f"--out must name a .safetensors file, got {out}")
+    for path in (out, card_path(out)):
+        if path.exists() and not force:
+            raise ValueError(f"{path} exists; pass --force to overwrite it")
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a directory")
+    manifest = read_manifest(data)
+    seed_everything(seed)
+    trained, report = run_train(data, spec, train_config, seed=seed, device=dev, progress=progress)
+    command = (
+        f"skillplan train --data {data} --model {model} --components {components}"
+        + (f" --config {config}" if config is not None else "")
+        + f" --out {out} --seed {seed}"
+    )
+    report["commands"] = {"collect": _collect_command(manifest, data), "train": command}
+    save_model(trained, out)
+    report["checkpoint"] = str(out)
+    report["card"] = str(card_path(out))
+    atomic_write_json(card_path(out), report)
+    emit(report, json_path)

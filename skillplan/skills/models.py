@@ -1,0 +1,385 @@
+"""Skill-effect models for the push skill: an SE(3) mixture density network and baselines.
+
+Sec. 8.5 and App. E.3: given the initial object pose and the push parameters (the
+end effector's start and end poses in the object frame), predict the change in
+object pose. All models share the input and the body (two hidden layers of 256
+with ReLU); they differ in the output:
+
+- :class:`MixtureDensityNetwork` (``kind="mdn"``): a ``K``-component mixture over
+  the pose change, each component a Gaussian in the 6-D tangent space at its mean
+  pose (:mod:`skillplan.skills.se3`), trained by the mixture NLL (eq. L_MDN).
+  ``K = 1`` is the unimodal baseline.
+- :class:`PointRegressor` (``kind="regressor"``): a point estimate, trained with
+  position L2 plus rotation geodesic error (eq. L_reg).
+
+Input features (27): initial position, 6D of the initial rotation, push start
+position, 6D of its orientation, push end position, 6D of its orientation (the
+14 push numbers carry quaternions, whose sign is arbitrary, so they are mapped
+to 6D too), standardised with train-set statistics stored in the checkpoint.
+The pose change is expressed in the initial object frame (:func:`se3.pose_delta`).
+
+Checkpoints: :mod:`skillplan.skills.checkpoint` (safetensors, never unpickled).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import roma
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from skillplan._validation import check_choice, check_event_vector, check_positive_int
+from skillplan.skills import se3
+
+__all__ = [
+    "MODEL_KINDS",
+    "MixtureDensityNetwork",
+    "MixtureOutput",
+    "ModelSpec",
+    "PointRegressor",
+    "SkillEffectModel",
+    "build_model",
+]
+
+MODEL_KINDS = ("mdn", "regressor")
+NUM_FEATURES = 27
+_IDENTITY_6D = (1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """Architecture of a skill-effect model (stored in every checkpoint).
+
+    Attributes:
+        kind: ``"mdn"`` or ``"regressor"``.
+        components: mixture components ``K`` (1 for the regressor).
+        hidden: hidden layer widths (App. E.3: two of 256, ReLU).
+        min_translation_std: floor (m) on each component's translation scale.
+        min_rotation_std: floor (rad) on each component's rotation scale. The
+            no-op rows (App. E.4) are exact, so without floors the NLL would be
+            unbounded below; the floors are the resolution of the density.
+    """
+
+    kind: str = "mdn"
+    components: int = 2
+    hidden: tuple[int, ...] = (256, 256)
+    min_translation_std: float = 1e-3
+    min_rotation_std: float = 1e-2
+
+    def __post_init__(self) -> None:
+        check_choice("model", self.kind, MODEL_KINDS)
+        check_positive_int("components", self.components)
+        if self.kind == "regressor" and self.components != 1:
+            raise ValueError("a regressor has no components; use --components 1 or --model mdn")
+        if not self.hidden or any(
+            isinstance(h, bool) or not isinstance(h, int) or h <= 0 for h in self.hidden
+        ):
+            raise ValueError(f"hidden must be positive layer widths, got {self.hidden!r}")
+        if min(self.min_translation_std, self.min_rotation_std) <= 0:
+            raise ValueError("min_translation_std and min_rotation_std must be positive")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ModelSpec:
+        """Inverse of ``dataclasses.asdict`` (lists back to tuples)."""
+        try:
+            fields: dict[str, Any] = {
+                k: tuple(v) if isinstance(v, list) else v for k, v in data.items()
+            }
+            return cls(**fields)
+        except TypeError as err:
+            raise ValueError(f"not a model architecture: {err}") from err
+
+
+def _mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(itertools.pairwise(sizes)):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+def _mean(values: Tensor, weight: Tensor | None) -> Tensor:
+    if weight is None:
+        return values.mean()
+    return (values * weight).sum() / weight.sum()
+
+
+def _flatten(initial: Tensor, push: Tensor) -> tuple[Tensor, Tensor, tuple[int, ...]]:
+    check_event_vector("initial_pose", initial, 7)
+    check_event_vector("push", push, 14)
+    batch = torch.broadcast_shapes(initial.shape[:-1], push.shape[:-1])
+    return initial.expand(*batch, 7).reshape(-1, 7), push.expand(*batch, 14).reshape(-1, 14), batch
+
+
+class SkillEffectModel(nn.Module):
+    """Shared body: feature map, input standardisation and the MLP.
+
+    Buffers (saved in the checkpoint): ``input_mean``/``input_std`` ``[27]`` and
+    ``delta_scale`` ``[3]`` (train-set std of the object-frame translation change),
+    set by :meth:`fit_normalization`.
+    """
+
+    input_mean: Tensor
+    input_std: Tensor
+    delta_scale: Tensor
+
+    def __init__(self, spec: ModelSpec, out_features: int) -> None:
+        super().__init__()
+        self.spec = spec
+        self.net = _mlp([NUM_FEATURES, *spec.hidden, out_features])
+        self.register_buffer("input_mean", torch.zeros(NUM_FEATURES))
+        self.register_buffer("input_std", torch.ones(NUM_FEATURES))
+        self.register_buffer("delta_scale", torch.ones(3))
+
+    @staticmethod
+    def features(initial: Tensor, push: Tensor) -> Tensor:
+        """Raw input features ``[..., 27]`` from poses ``[..., 7]`` and pushes ``[..., 14]``."""
+        parts = []
+        for pose in (initial, push[..., :7], push[..., 7:]):
+            pos, rot = se3.pose_to_matrix(pose)
+            parts += [pos, se3.to_6d(rot)]
+        return torch.cat(parts, dim=-1)
+
+    @torch.no_grad()
+    def fit_normalization(self, initial: Tensor, push: Tensor, final: Tensor) -> None:
+        """Set input and output scales from training data ``[N, 7]``, ``[N, 14]``, ``[N, 7]``."""
+        x = self.features(initial, push)
+        self.input_mean.copy_(x.mean(0))
+        self.input_std.copy_(x.std(0).clamp_min(1e-3))
+        dp, _ = se3.pose_delta(initial, final)
+        self.delta_scale.copy_(dp.std(0).clamp_min(self.spec.min_translation_std))
+
+    def _body(self, initial: Tensor, push: Tensor) -> Tensor:
+        x = self.features(initial.to(self.input_mean.dtype), push.to(self.input_mean.dtype))
+        return self.net((x - self.input_mean) / self.input_std)
+
+
+class MixtureOutput(NamedTuple):
+    """Mixture parameters over the object-frame pose change, for a batch ``[...]``.
+
+    Attributes:
+        logits: ``[..., K]`` unnormalised log mixture weights.
+        loc: ``[..., K, 3]`` mean translations (m).
+        rot: ``[..., K, 3, 3]`` mean rotations.
+        scale_tril: ``[..., K, 6, 6]`` tangent-space Cholesky factors (m, rad).
+        move_logit: ``[...]`` logit of the probability that the object moves at all.
+    """
+
+    logits: Tensor
+    loc: Tensor
+    rot: Tensor
+    scale_tril: Tensor
+    move_logit: Tensor
+
+    @property
+    def weights(self) -> Tensor:
+        """``[..., K]`` mixture weights."""
+        return self.logits.softmax(-1)
+
+
+class MixtureDensityNetwork(SkillEffectModel):
+    """SE(3) mixture density network (Sec. 8.5, App. E.3; Bishop 1994).
+
+    Per component the network outputs a logit, a mean translation (in units of
+    ``delta_scale``), a 6D mean rotation (Gram-Schmidt) and a 6x6 Cholesky factor
+    (softplus diagonal above the floors of :class:`ModelSpec`); the components'
+    initial means are spread over the training outcomes (:meth:`seed_components`).
+
+    A push that misses leaves the object exactly where it was (the missed
+    pushes and the no-op rows of App. E.4), an outcome no Gaussian can hold:
+    given enough data one component collapses onto it at the floor scales and
+    the remaining one has to cover sliding and toppling at once (measured: with
+    K = 2 the middle pushes then got a single tilted component). The model
+    therefore has one more output, the probability ``pi`` that the object moves,
+    and the mixture describes the change given that it moved::
+
+        p(x' | x, u) = (1 - pi) delta_x(x') + pi sum_k alpha_k N_SE3(x' - x; mu_k, Sigma_k)
+
+    :meth:`log_prob` is ``log(1 - pi)`` for an unchanged pose (a point mass) and
+    ``log pi`` plus the mixture's log density w.r.t. Lebesgue x Haar measure
+    otherwise (see :mod:`skillplan.skills.se3` for the measure and its caveat);
+    the loss is its negative mean, the NLL of eq. L_MDN under this measure.
+
+    Satisfies :class:`skillplan.propagation.SkillModel` (``sample``).
+    """
+
+    _PER_COMPONENT = 1 + 3 + 6 + 21
+
+    def __init__(self, spec: ModelSpec) -> None:
+        if spec.kind != "mdn":
+            raise ValueError(f"MixtureDensityNetwork needs kind 'mdn', got {spec.kind!r}")
+        super().__init__(spec, spec.components * self._PER_COMPONENT + 1)
+        rows, cols = torch.tril_indices(6, 6, -1)
+        self._rows, self._cols = rows, cols
+
+    def forward(self, initial: Tensor, push: Tensor) -> MixtureOutput:
+        """Mixture parameters for initial poses ``[N, 7]`` and pushes ``[N, 14]``."""
+        body = self._body(initial, push)
+        out = body[..., :-1].unflatten(-1, (self.spec.components, -1))
+        logits, loc, r6, diag, off = out.split([1, 3, 6, 6, 15], dim=-1)
+        identity = torch.tensor(_IDENTITY_6D, dtype=out.dtype, device=out.device)
+        scale = torch.cat([self.delta_scale, torch.ones_like(self.delta_scale)])  # [6]
+        floor = torch.tensor(
+            [self.spec.min_translation_std] * 3 + [self.spec.min_rotation_std] * 3,
+            dtype=out.dtype,
+            device=out.device,
+        )
+        tril = torch.zeros(*out.shape[:-1], 6, 6, dtype=out.dtype, device=out.device)
+        tril[..., self._rows, self._cols] = off
+        tril = tril + torch.diag_embed(F.softplus(diag) + floor / scale)
+        return MixtureOutput(
+            logits=logits.squeeze(-1),
+            loc=loc * self.delta_scale,
+            rot=se3.from_6d(r6 + identity),
+            scale_tril=scale.unsqueeze(-1) * tril,  # diag(scale) L: physical units
+            move_logit=body[..., -1],
+        )
+
+    @torch.no_grad()
+    def seed_components(
+        self, initial: Tensor, final: Tensor, generator: torch.Generator | None = None
+    ) -> None:
+        """Spread the initial component means over the training outcomes (k-means++ seeding).
+
+        Component 0 starts at no change; each further component at a training pose
+        change drawn with probability proportional to its squared geodesic angle
+        to the nearest mean chosen so far (Arthur & Vassilvitskii 2007), by setting
+        the output biases of its mean translation and rotation. Without it all
+        components start at the identity, and one broad component ends up covering
+        the upright and the toppled outcomes alike (the unimodal failure of App. E.3).
+
+        Args:
+            initial, final: ``[N, 7]`` training poses.
+            generator: for the draws.
+        """
+        dp, dr = se3.pose_delta(initial, final)
+        eye = torch.eye(3, dtype=dr.dtype, device=dr.device)
+        centers_dp, centers_dr = [torch.zeros_like(dp[0])], [eye]
+        for _ in range(1, self.spec.components):
+            c = torch.stack(centers_dr)  # [C, 3, 3]
+            angle = roma.rotmat_geodesic_distance(c.unsqueeze(0), dr.unsqueeze(1)).amin(1)
+            i = int(torch.multinomial(angle.square() + 1e-12, 1, generator=generator))
+            centers_dp.append(dp[i])
+            centers_dr.append(dr[i])
+        last = self.net[-1]
+        assert isinstance(last, nn.Linear)
+        bias = last.bias[:-1].view(self.spec.components, self._PER_COMPONENT)
+        identity = torch.tensor(_IDENTITY_6D, dtype=bias.dtype, device=bias.device)
+        for k, (t, r) in enumerate(zip(centers_dp, centers_dr, strict=True)):
+            bias[k, 1:4] = (t / self.delta_scale).to(bias.dtype)
+            bias[k, 4:10] = se3.to_6d(r).to(bias.dtype) - identity
+
+    def mixture(self, initial: Tensor, push: Tensor) -> MixtureOutput:
+        """Broadcasting :meth:`forward`: ``[..., 7]``, ``[..., 14]`` -> parameters ``[...]``."""
+        x, u, batch = _flatten(initial, push)
+        out = self(x, u)
+        return MixtureOutput(*(t.reshape(*batch, *t.shape[1:]) for t in out))
+
+    def log_prob(self, initial: Tensor, push: Tensor, final: Tensor) -> Tensor:
+        """``log p(final | initial, push)`` ``[...]`` (broadcast over leading dims).
+
+        ``log(1 - pi)`` where ``final == initial`` exactly, else ``log pi + log sum_k
+        alpha_k N_SE3(delta; mu_k, Sigma_k)`` in log space (logsumexp).
+        """
+        check_event_vector("final_pose", final, 7)
+        mix = self.mixture(initial, push)
+        dt = mix.loc.dtype
+        init = initial.to(dt).expand_as(final)
+        dp, dr = se3.pose_delta(init, final.to(dt))
+        dp, dr = dp.unsqueeze(-2), dr.unsqueeze(-3)  # against every component
+        comp = se3.tangent_gaussian_log_prob(dp, dr, mix.loc, mix.rot, mix.scale_tril)  # [..., K]
+        moved_lp = F.logsigmoid(mix.move_logit) + torch.logsumexp(
+            mix.logits.log_softmax(-1) + comp, dim=-1
+        )
+        moved = (final.to(dt) != init).any(-1)
+        return torch.where(moved, moved_lp, F.logsigmoid(-mix.move_logit))
+
+    def loss(
+        self, initial: Tensor, push: Tensor, final: Tensor, weight: Tensor | None = None
+    ) -> Tensor:
+        """Mean negative log-likelihood (App. E.3, eq. L_MDN), optionally row-weighted ``[N]``."""
+        return _mean(-self.log_prob(initial, push, final), weight)
+
+    @torch.no_grad()
+    def sample(self, initial: Tensor, push: Tensor, generator: torch.Generator | None) -> Tensor:
+        """One final pose ``[..., 7]`` per broadcast element of ``initial`` and ``push``.
+
+        Draws whether the object moves (probability ``pi``); if it does, a
+        component by its weight, then ``(dp, dR)`` from its tangent Gaussian,
+        composed with the initial pose; if not, the initial pose itself.
+        """
+        mix = self.mixture(initial, push)
+        batch = mix.logits.shape[:-1]
+        k = torch.multinomial(mix.weights.reshape(-1, mix.logits.shape[-1]), 1, generator=generator)
+        k = k.reshape(*batch)
+
+        def pick(t: Tensor, event: int) -> Tensor:
+            idx = k.reshape(*batch, 1, *([1] * event)).expand(*batch, 1, *t.shape[len(batch) + 1 :])
+            return t.gather(len(batch), idx).squeeze(len(batch))
+
+        dp, dr = se3.sample_tangent_gaussian(
+            pick(mix.loc, 1), pick(mix.rot, 2), pick(mix.scale_tril, 2), generator
+        )
+        init = initial.to(dp.dtype).expand(*batch, 7)
+        moves = torch.rand(batch, generator=generator, dtype=dp.dtype, device=dp.device)
+        moves = moves < mix.move_logit.sigmoid()
+        final = torch.where(moves.unsqueeze(-1), se3.apply_delta(init, dp, dr), init)
+        return final.to(initial.dtype)
+
+
+class PointRegressor(SkillEffectModel):
+    """Point-estimate baseline (App. E.3): predicts one pose change.
+
+    Loss (eq. L_reg): ``||dp - dp_hat||^2 + theta_R``, with the position error
+    measured in units of ``delta_scale`` (so that metres and radians weigh
+    alike) and ``theta_R = ||log(R_hat^T R)||`` the geodesic rotation error.
+    It has no density; :meth:`sample` returns the point prediction.
+    """
+
+    def __init__(self, spec: ModelSpec) -> None:
+        if spec.kind != "regressor":
+            raise ValueError(f"PointRegressor needs kind 'regressor', got {spec.kind!r}")
+        super().__init__(spec, 9)
+
+    def forward(self, initial: Tensor, push: Tensor) -> tuple[Tensor, Tensor]:
+        """Predicted ``(dp [N, 3], dR [N, 3, 3])`` for ``[N, 7]``, ``[N, 14]``."""
+        out = self._body(initial, push)
+        identity = torch.tensor(_IDENTITY_6D, dtype=out.dtype, device=out.device)
+        return out[..., :3] * self.delta_scale, se3.from_6d(out[..., 3:] + identity)
+
+    def errors(self, initial: Tensor, push: Tensor, final: Tensor) -> tuple[Tensor, Tensor]:
+        """Position error (m) and geodesic rotation error (rad), each ``[N]``."""
+        dp_hat, dr_hat = self(initial, push)
+        dp, dr = se3.pose_delta(initial.to(dp_hat.dtype), final.to(dp_hat.dtype))
+        w = roma.rotmat_to_rotvec(dr_hat.transpose(-1, -2) @ dr)
+        return (dp - dp_hat).norm(dim=-1), w.norm(dim=-1)
+
+    def loss(
+        self, initial: Tensor, push: Tensor, final: Tensor, weight: Tensor | None = None
+    ) -> Tensor:
+        """Mean of ``||(dp - dp_hat) / scale||^2 + theta_R`` (App. E.3, eq. L_reg)."""
+        dp_hat, dr_hat = self(initial, push)
+        dp, dr = se3.pose_delta(initial.to(dp_hat.dtype), final.to(dp_hat.dtype))
+        pos = (((dp - dp_hat) / self.delta_scale) ** 2).sum(-1)
+        theta = roma.rotmat_to_rotvec(dr_hat.transpose(-1, -2) @ dr).norm(dim=-1)
+        return _mean(pos + theta, weight)
+
+    @torch.no_grad()
+    def sample(self, initial: Tensor, push: Tensor, generator: torch.Generator | None) -> Tensor:
+        """The point prediction ``[..., 7]`` (``generator`` is unused: a Dirac)."""
+        x, u, batch = _flatten(initial, push)
+        dp, dr = self(x, u)
+        final = se3.apply_delta(x.to(dp.dtype), dp, dr)
+        return final.reshape(*batch, 7).to(initial.dtype)
+
+
+def build_model(spec: ModelSpec) -> MixtureDensityNetwork | PointRegressor:
+    """A fresh (untrained) model for ``spec``."""
+    if spec.kind == "mdn":
+        return MixtureDensityNetwork(spec)
+    return PointRegressor(spec)
