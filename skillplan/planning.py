@@ -85,15 +85,13 @@ class Evaluation:
 
     def select(self, i: int) -> Evaluation:
         """Sequence ``i`` of the batch, kept as a batch of one."""
-        t = self.trajectory
+        keep = slice(i, i + 1)
         return Evaluation(
-            self.cost[i : i + 1],
-            self.goal_loss[i : i + 1],
-            self.running_cost[i : i + 1],
-            self.constraints[i : i + 1],
-            BeliefTrajectory(
-                t.means[i : i + 1], t.scale_trils[i : i + 1], t.sigma_points[i : i + 1], t.weights
-            ),
+            self.cost[keep],
+            self.goal_loss[keep],
+            self.running_cost[keep],
+            self.constraints[keep],
+            self.trajectory.index(keep),
         )
 
     @property

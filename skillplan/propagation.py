@@ -9,6 +9,7 @@ through noise-free dynamics and refits a Gaussian, adding the process noise
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import torch
@@ -158,14 +159,28 @@ class BeliefTrajectory:
     Attributes:
         means: ``[..., T + 1, n]``.
         scale_trils: ``[..., T + 1, n, n]``.
-        sigma_points: ``[..., T + 1, P, n]`` (the points constraints see).
-        weights: ``[P]`` sigma-point weights.
+        propagator: what placed the sigma points; they are recomputed from the
+            stored beliefs on first use (one batched call over all steps), so
+            rollouts that never look at them do not pay for storing them.
     """
 
     means: Tensor
     scale_trils: Tensor
-    sigma_points: Tensor
-    weights: Tensor
+    propagator: Propagator
+
+    @cached_property
+    def _points(self) -> tuple[Tensor, Tensor]:
+        return self.propagator.points(self.means, self.scale_trils)
+
+    @property
+    def sigma_points(self) -> Tensor:
+        """The points constraints see, ``[..., T + 1, P, n]``."""
+        return self._points[0]
+
+    @property
+    def weights(self) -> Tensor:
+        """Sigma-point weights ``[P]``."""
+        return self._points[1]
 
     @property
     def covariances(self) -> Tensor:
@@ -179,11 +194,9 @@ class BeliefTrajectory:
     def terminal(self) -> GaussianBelief:
         return self.belief(-1)
 
-    def index(self, i: int | Tensor) -> BeliefTrajectory:
-        """Select action-sequence ``i`` from a ``[B, ...]`` batch."""
-        return BeliefTrajectory(
-            self.means[i], self.scale_trils[i], self.sigma_points[i], self.weights
-        )
+    def index(self, i: int | slice | Tensor) -> BeliefTrajectory:
+        """Select action sequence(s) ``i`` from a ``[B, ...]`` batch."""
+        return BeliefTrajectory(self.means[i], self.scale_trils[i], self.propagator)
 
 
 def robust_cholesky(cov: Tensor) -> Tensor:
@@ -319,18 +332,12 @@ def rollout(
     n = belief0.event_shape[0]
     mean = belief0.loc.expand(*batch, n)
     tril = belief0._unbroadcasted_scale_tril.expand(*batch, n, n)
-    means, trils, points = [mean], [tril], []
+    means, trils = [mean], [tril]
     for t in range(actions.shape[-2]):
-        current = propagator.points(mean, tril)
-        points.append(current[0])
-        mean, tril = propagator.propagate(mean, tril, actions[..., t, :], dynamics, current)
+        mean, tril = propagator.propagate(mean, tril, actions[..., t, :], dynamics)
         means.append(mean)
         trils.append(tril)
-    final_points, weights = propagator.points(mean, tril)
-    points.append(final_points)
-    return BeliefTrajectory(
-        torch.stack(means, -2), torch.stack(trils, -3), torch.stack(points, -3), weights
-    )
+    return BeliefTrajectory(torch.stack(means, -2), torch.stack(trils, -3), propagator)
 
 
 def sample_rollouts(
