@@ -36,6 +36,7 @@ def root(
 # Command modules register themselves on import (keep this list to working commands).
 from skillplan.cli import bench as _bench  # noqa: E402, F401
 from skillplan.cli import collect as _collect  # noqa: E402, F401
+from skillplan.cli import plan_arm as _plan_arm  # noqa: E402, F401
 from skillplan.cli import plan_ball as _plan_ball  # noqa: E402, F401
 from skillplan.cli import plan_dubins as _plan_dubins  # noqa: E402, F401
 from skillplan.cli import plan_intercept as _plan_intercept  # noqa: E402, F401

@@ -16,7 +16,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-TASKS = ("dubins", "ball", "intercept")
+TASKS = ("dubins", "ball", "intercept", "arm")
 
 
 def get_task(name: str) -> ModuleType:

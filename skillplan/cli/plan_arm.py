@@ -1,0 +1,94 @@
+"""``skillplan plan arm``: the reachability study and MPPI reaching (paper Sec. 8.4)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Annotated
+
+import typer
+
+from skillplan.cli.common import (
+    DeviceOption,
+    JsonOption,
+    RerunOption,
+    SeedOption,
+    check_device,
+    emit,
+    plan_app,
+    seed_everything,
+)
+
+
+def _parse_pose(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--object-pose must be 7 comma-separated numbers, got {text!r}") from None
+    if len(values) != 7:
+        raise ValueError(f"--object-pose needs x,y,z,qx,qy,qz,qw (7 numbers), got {len(values)}")
+    return values
+
+
+@plan_app.command("arm")
+def arm(
+    object_poses: Annotated[
+        int, typer.Option(help="Random object poses on the table (paper: 100).")
+    ] = 100,
+    trials: Annotated[int, typer.Option(help="Planner seeds per object pose (paper: 10).")] = 10,
+    samples: Annotated[
+        int, typer.Option(help="Goal samples per pose and per component for IK (paper: 100).")
+    ] = 100,
+    object_pose: Annotated[
+        str | None,
+        typer.Option(help="One user object pose 'x,y,z,qx,qy,qz,qw' instead of random ones."),
+    ] = None,
+    iterations: Annotated[int, typer.Option(help="MPPI iterations I.")] = 30,
+    num_samples: Annotated[int, typer.Option(help="MPPI samples N per iteration.")] = 500,
+    horizon: Annotated[int, typer.Option(help="Planning horizon H.")] = 10,
+    init_variance: Annotated[float, typer.Option(help="MPPI initial variance.")] = 0.002,
+    final_variance: Annotated[float, typer.Option(help="MPPI final variance.")] = 0.0001,
+    seeding: Annotated[
+        str,
+        typer.Option(
+            help="MPPI starts: IK seeds of the 'reachable' components' modes, of all 'modes', "
+            "or 'none' (the paper's zero start)."
+        ),
+    ] = "reachable",
+    ik_restarts: Annotated[int, typer.Option(help="IK attempts per goal sample.")] = 10,
+    seed: SeedOption = 0,
+    device: DeviceOption = "cpu",
+    json_path: JsonOption = None,
+    rerun: RerunOption = None,
+) -> None:
+    """Reachability of the grasp pose mixture and MPPI reaching over object poses x trials.
+
+    Examples:
+        skillplan plan arm --object-poses 100 --trials 10 --json arm.json
+        skillplan plan arm --object-poses 2 --trials 1 --seeding none --rerun arm.rrd
+        skillplan plan arm --object-poses 1 --object-pose 0.6,0,0.019,0,0.7071068,0,0.7071068
+    """
+    from skillplan.tasks import arm as task
+
+    if check_device(device).type != "cpu":
+        raise ValueError("plan arm runs on the CPU (its MPPI samples there); use --device cpu")
+    defaults = task.Config()
+    planner = replace(
+        defaults.planner,
+        iterations=iterations,
+        num_samples=num_samples,
+        horizon=horizon,
+        init_variance=init_variance,
+        final_variance=final_variance,
+        seeding=seeding,
+    )
+    config = task.Config(
+        object_poses=object_poses,
+        trials=trials,
+        samples=samples,
+        object_pose=None if object_pose is None else _parse_pose(object_pose),
+        planner=planner,
+        ik=replace(defaults.ik, restarts=ik_restarts),
+    )
+    seed_everything(seed)
+    report = task.run(config, seed=seed, rerun=None if rerun is None else str(rerun), progress=True)
+    emit(report, json_path)

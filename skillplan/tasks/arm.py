@@ -1,0 +1,369 @@
+"""7-DOF arm reaching to a grasp pose mixture (paper Sec. 8.4, App. C, App. D.4).
+
+A KUKA iiwa (``pybullet_data/kuka_iiwa/model.urdf``) reaches its palm to a
+pre-grasp pose about a YCB-sugar-box-sized box resting at a random pose on a
+table. The goal is a 6-component pose mixture (Gaussian position x Bingham
+orientation, one component per box face, :mod:`~skillplan.tasks.arm_goal`).
+
+:func:`run` does what the paper reports:
+
+1. *Reachability study* (:mod:`~skillplan.tasks.arm_study`): per object pose,
+   100 mixture samples and 100 samples per component, each checked by IK (up to
+   10 seeded attempts, joint limits, FK within 1 mm / 0.01 rad); a component is
+   unreachable when >= 50 of its samples are.
+2. *Planning* (:mod:`~skillplan.tasks.arm_planner`): MPPI (I = 30, N = 500,
+   variance 0.002 -> 0.0001, H = 10) on the sigma-point cross-entropy between the
+   propagated joint-space belief's palm poses and the mixture, multi-started
+   from IK seeds of the modes of the components the study found reachable
+   (``planner.seeding``; ``"none"`` is the paper's single zero start);
+   ``trials`` seeds per object pose.
+3. *Scoring*: a trial reaches component ``k`` when the palm pose of the executed
+   (noise-free) plan lies within the component's 99 % region: the squared 6-D
+   Mahalanobis distance (position + Bingham orientation,
+   :func:`~skillplan.tasks.arm_planner.component_distances`) is at most the
+   chi^2_6 0.99 quantile, 16.81 (e.g. 4.1 sigma = 4.1 cm alone in position, or
+   16.6 deg of tilt alone with the default spreads). It succeeds when that
+   component is reachable per the study.
+
+Report: ``unreachable_samples_mean/std`` and ``unreachable_components_mean/std``
+over object poses, ``reached_reachable_component_pct_mean/std`` over trials (each
+trial's percentage over the object poses with at least one reachable
+component), ``plan_time_s_median``; standard deviations are population
+(``ddof = 0``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import statistics
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import scipy.stats
+import torch
+from tqdm import tqdm
+
+from skillplan._validation import check_choice, check_positive_int
+from skillplan.tasks.arm_goal import (
+    SUGAR_BOX_DIMS,
+    Table,
+    check_object_pose,
+    grasp_mixture,
+    random_object_poses,
+)
+from skillplan.tasks.arm_kinematics import PALM_OFFSET, KukaIiwa
+from skillplan.tasks.arm_planner import (
+    SEEDINGS,
+    PlannerSettings,
+    component_distances,
+    execute,
+    plan_reach,
+)
+from skillplan.tasks.arm_study import IKSettings, Reachability, reachability_study
+
+PAPER = {
+    "unreachable_samples_mean": 39.53,
+    "unreachable_samples_std": 16.97,
+    "unreachable_components_mean": 2.38,
+    "unreachable_components_std": 1.08,
+    "reached_reachable_component_pct_mean": 96.4,
+    "reached_reachable_component_pct_std": 2.059,
+}
+START_CONFIG = (0.0, 0.3, 0.0, -1.6, 0.0, 1.2, 0.0)
+"""Joint angles of the start pose: palm 0.43 m above the table centre, facing down."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """Arm-reaching settings; defaults are the paper's (Sec. 8.4, App. D.4).
+
+    Attributes:
+        object_poses: random object poses (paper: 100).
+        trials: planner seeds per object pose (paper: 10).
+        samples: goal samples per pose and per component in the study (paper: 100).
+        object_pose: optional user pose ``(x, y, z, qx, qy, qz, qw)`` of the box
+            instead of random poses (needs ``object_poses == 1``); it must rest
+            on a face on the table, with a unit quaternion.
+        start_config: the arm's initial joint angles.
+        planner: belief, bounds and MPPI settings.
+        ik: the IK reachability protocol.
+        table: table top and the region object poses are drawn from.
+        dims: box edges (YCB 004 sugar box); pregrasp_distance, position_std,
+            concentrations: the goal mixture (:func:`grasp_mixture`).
+        reach_quantile: chi^2_6 quantile of the "reached a component" region.
+    """
+
+    object_poses: int = 100
+    trials: int = 10
+    samples: int = 100
+    object_pose: tuple[float, ...] | None = None
+    start_config: tuple[float, ...] = START_CONFIG
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    ik: IKSettings = field(default_factory=IKSettings)
+    table: Table = field(default_factory=Table)
+    dims: tuple[float, float, float] = SUGAR_BOX_DIMS
+    pregrasp_distance: float = 0.08
+    position_std: float = 0.01
+    concentrations: tuple[float, float, float] = (400.0, 400.0, 100.0)
+    reach_quantile: float = 0.99
+
+    def __post_init__(self) -> None:
+        for name in ("object_poses", "trials", "samples"):
+            check_positive_int(name, getattr(self, name))
+        for name in ("horizon", "iterations", "num_samples", "starts_kept", "seed_ik_restarts"):
+            check_positive_int(f"planner.{name}", getattr(self.planner, name))
+        check_choice("planner.seeding", self.planner.seeding, SEEDINGS)
+        check_positive_int("ik.restarts", self.ik.restarts)
+        check_positive_int("ik.iterations", self.ik.iterations)
+        p = self.planner
+        positive = {
+            "planner.init_variance": p.init_variance,
+            "planner.final_variance": p.final_variance,
+            "planner.temperature": p.temperature,
+            "planner.max_joint_step": p.max_joint_step,
+            "planner.initial_joint_std": p.initial_joint_std,
+            "planner.process_noise_std": p.process_noise_std,
+            "planner.sigma_beta": p.sigma_beta,
+            "ik.position_tol": self.ik.position_tol,
+            "ik.angle_tol": self.ik.angle_tol,
+        }
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value}")
+        if p.sigma_beta**2 < 7:
+            raise ValueError("planner.sigma_beta must be >= sqrt(7) (non-negative centre weight)")
+        if len(self.start_config) != 7:
+            raise ValueError(f"start_config needs 7 joint angles, got {len(self.start_config)}")
+        robot_limits = KukaIiwa()
+        q0 = torch.tensor(self.start_config, dtype=torch.float64)
+        if not bool(robot_limits.within_limits(q0)):
+            raise ValueError("start_config violates the joint limits")
+        if not 0 < self.reach_quantile < 1:
+            raise ValueError(f"reach_quantile must lie in (0, 1), got {self.reach_quantile}")
+        if self.object_pose is not None:
+            if len(self.object_pose) != 7:
+                raise ValueError("object_pose must be (x, y, z, qx, qy, qz, qw)")
+            if self.object_poses != 1:
+                raise ValueError("object_pose fixes one object pose: set object_poses to 1")
+            pose = torch.tensor(self.object_pose, dtype=torch.float64)
+            check_object_pose(pose[:3], pose[3:], self.table, self.dims)
+        grasp_mixture(self.dims, self.pregrasp_distance, self.position_std, self.concentrations)
+
+    @classmethod
+    def reduced(cls) -> Config:
+        """2 object poses x 1 trial, 20 samples, small MPPI and IK budgets (tests)."""
+        planner = PlannerSettings(iterations=8, num_samples=64)
+        return cls(object_poses=2, trials=1, samples=20, planner=planner, ik=IKSettings(restarts=3))
+
+
+def _std(values: list[float]) -> float:
+    return statistics.pstdev(values) if len(values) > 1 else 0.0
+
+
+def run(
+    config: Config | None = None,
+    *,
+    seed: int = 0,
+    rerun: str | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Reachability study + planning over ``object_poses x trials`` (see the module doc).
+
+    Args:
+        config: settings (default: the paper's).
+        seed: seeds object poses, goal samples, IK restarts and every MPPI run.
+        rerun: optional ``.rrd`` path (trial 0 of every object pose).
+        progress: tqdm bars for the study and the plans.
+
+    Returns:
+        The report (keys in the module docstring, ``seed``, ``config``, per-pose details).
+    """
+    config = config or Config()
+    start = time.perf_counter()
+    robot = KukaIiwa()
+    table = config.table
+    generator = torch.Generator().manual_seed(seed)
+    if config.object_pose is not None:
+        pose = torch.tensor(config.object_pose, dtype=torch.float64)
+        positions, quats = pose[None, :3], pose[None, 3:] / pose[3:].norm()
+    else:
+        positions, quats, _ = random_object_poses(
+            config.object_poses, table, generator, config.dims
+        )
+    base = grasp_mixture(
+        config.dims, config.pregrasp_distance, config.position_std, config.concentrations
+    )
+    goals = base.transformed(positions, quats)
+    study = reachability_study(
+        robot, goals, table, config.samples, generator, config.ik, progress=progress
+    )
+    study_time = time.perf_counter() - start
+    reachable = study.reachable_components  # [P, 6]
+    threshold = float(scipy.stats.chi2.ppf(config.reach_quantile, 6))
+    q0 = torch.tensor(config.start_config, dtype=torch.float64)
+    num_poses = positions.shape[0]
+    trials: list[list[dict[str, Any]]] = [[] for _ in range(num_poses)]
+    executed: list[torch.Tensor] = []
+    plan_times: list[float] = []
+    bar = tqdm(total=num_poses * config.trials, desc="planning (MPPI)", disable=not progress)
+    for trial in range(config.trials):
+        for i in range(num_poses):
+            goal = base.transformed(positions[i], quats[i])
+            plan_seed = (seed * 1_000_003 + trial * 10_007 + i) % 2**62
+            t0 = time.perf_counter()
+            plan, start_component = plan_reach(
+                robot, goal, q0, table, config.planner, plan_seed, reachable[i]
+            )
+            plan_times.append(time.perf_counter() - t0)
+            qs = execute(robot, q0, plan.actions)
+            d2 = component_distances(goal, robot.palm_pose(qs[-1]))
+            k = int(d2.argmin())
+            inside = d2 <= threshold
+            trials[i].append(
+                {
+                    "component": k,
+                    "mahalanobis_sq": float(d2[k]),
+                    "reached_reachable": bool((inside & reachable[i]).any()),
+                    "cost": plan.cost,
+                    "seed_component": start_component,
+                    "plan_time_s": plan_times[-1],
+                }
+            )
+            if trial == 0:
+                executed.append(qs)
+            bar.update()
+    bar.close()
+    if rerun is not None:
+        _record(rerun, config, robot, positions, quats, study, executed, trials)
+    return _report(config, seed, positions, quats, study, trials, plan_times, study_time, start)
+
+
+def _report(
+    config: Config,
+    seed: int,
+    positions: torch.Tensor,
+    quats: torch.Tensor,
+    study: Reachability,
+    trials: list[list[dict[str, Any]]],
+    plan_times: list[float],
+    study_time: float,
+    start: float,
+) -> dict[str, Any]:
+    reachable = study.reachable_components
+    has_target = reachable.any(-1)
+    unreachable_samples = study.unreachable_samples.double().tolist()
+    unreachable_components = (~reachable).sum(-1).double().tolist()
+    pct = []
+    for t in range(config.trials):
+        hits = [trials[i][t]["reached_reachable"] for i in range(len(trials)) if has_target[i]]
+        pct.append(100.0 * sum(hits) / max(len(hits), 1))
+    poses = [
+        {
+            "position": positions[i].tolist(),
+            "quaternion": quats[i].tolist(),
+            "unreachable_samples": int(study.unreachable_samples[i]),
+            "component_unreachable_fraction": study.unreachable_fraction[i].tolist(),
+            "reachable_components": reachable[i].tolist(),
+            "trials": trials[i],
+        }
+        for i in range(len(trials))
+    ]
+    threshold = float(scipy.stats.chi2.ppf(config.reach_quantile, 6))
+    return {
+        "task": "arm",
+        "unreachable_samples_mean": statistics.fmean(unreachable_samples),
+        "unreachable_samples_std": _std(unreachable_samples),
+        "unreachable_components_mean": statistics.fmean(unreachable_components),
+        "unreachable_components_std": _std(unreachable_components),
+        "reached_reachable_component_pct_mean": statistics.fmean(pct),
+        "reached_reachable_component_pct_std": _std(pct),
+        "reached_reachable_component_pct_per_trial": pct,
+        "poses_without_reachable_component": int((~has_target).sum()),
+        "plan_time_s_median": statistics.median(plan_times),
+        "study_time_s": study_time,
+        "reach_tolerance": {
+            "mahalanobis_sq_max": threshold,
+            "chi2_dof": 6,
+            "quantile": config.reach_quantile,
+        },
+        "ik_tolerance": {"position_m": config.ik.position_tol, "angle_rad": config.ik.angle_tol},
+        "palm_offset_m": PALM_OFFSET,
+        "paper": PAPER,
+        "poses": poses,
+        "seed": seed,
+        "config": dataclasses.asdict(config),
+        "wall_time_s": time.perf_counter() - start,
+    }
+
+
+def _record(
+    path: str,
+    config: Config,
+    robot: KukaIiwa,
+    positions: torch.Tensor,
+    quats: torch.Tensor,
+    study: Reachability,
+    executed: list[torch.Tensor],
+    trials: list[list[dict[str, Any]]],
+) -> None:
+    from skillplan import viz
+    from skillplan.tasks.arm_viz import log_reach, log_scene
+
+    base = grasp_mixture(
+        config.dims, config.pregrasp_distance, config.position_std, config.concentrations
+    )
+    with viz.open_recording(path, "skillplan-arm") as rec:
+        log_scene(rec, config.table, config.dims)
+        for i, qs in enumerate(executed):
+            log_reach(
+                rec,
+                robot,
+                i * qs.shape[0],
+                torch.cat((positions[i], quats[i])),
+                base.transformed(positions[i], quats[i]),
+                study.mixture_samples[i],
+                study.mixture_reachable[i],
+                qs,
+                trials[i][0]["component"],
+            )
+
+
+def benchmark(quick: bool = False) -> dict[str, Any]:
+    """Plan time of the arm reach at the paper's settings (``skillplan bench plan``).
+
+    Plans 3 random object poses once each (``quick``: 1 pose, reduced MPPI),
+    multi-started from every component's mode (no study), the upper bound of
+    ``seeding="reachable"``'s cost; reports the median and
+    every plan's time, and the batched FK rate over a planning-sized batch
+    (500 x 15 sigma points).
+    """
+    config = Config.reduced() if quick else Config()
+    settings = config.planner
+    robot = KukaIiwa()
+    generator = torch.Generator().manual_seed(0)
+    num = 1 if quick else 3
+    positions, quats, _ = random_object_poses(num, config.table, generator, config.dims)
+    base = grasp_mixture(config.dims, config.pregrasp_distance, config.position_std)
+    q0 = torch.tensor(config.start_config, dtype=torch.float64)
+    times = []
+    for i in range(num):
+        t0 = time.perf_counter()
+        plan_reach(robot, base.transformed(positions[i], quats[i]), q0, config.table, settings, i)
+        times.append(time.perf_counter() - t0)
+    batch = robot.lower + (robot.upper - robot.lower) * torch.rand(
+        (500 * 15, 7), generator=generator, dtype=torch.float64
+    )
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        robot.palm_pose(batch)
+    fk_time = time.perf_counter() - t0
+    return {
+        "task": "arm",
+        "plan_time_s_median": statistics.median(times),
+        "plan_times_s": times,
+        "fk_configs_per_s": batch.shape[0] / fk_time,
+        "settings": dataclasses.asdict(settings),
+        "quick": quick,
+    }
