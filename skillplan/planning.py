@@ -166,6 +166,12 @@ class Problem:
         self.action_dim = dynamics.action_dim
         self.action_bounds = None if action_bounds is None else self._check_bounds(action_bounds)
         beta = getattr(self.propagator, "beta", math.sqrt(self.state_dim))
+        if loss_method == "sigma_points" and beta**2 < self.state_dim:
+            raise ValueError(
+                f"loss_method 'sigma_points' needs beta >= sqrt(n) = "
+                f"{math.sqrt(self.state_dim):.3g} (beta = {beta} gives the centre point a negative weight, which would reward"
+                " low goal density at the mean)"
+            )
         self._goal_transform = UnscentedTransform(beta)
 
     def _check_bounds(self, bounds: tuple[Tensor, Tensor]) -> tuple[Tensor, Tensor]:

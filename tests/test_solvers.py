@@ -171,3 +171,19 @@ def test_bad_solver_input_raises():
         GradientSolver(backend="snopt-typo")
     with pytest.raises(ValueError, match="horizon"):
         Problem(problem.dynamics, problem.initial_belief, problem.goal, 0)
+
+
+def test_sigma_point_loss_refuses_a_negative_centre_weight():
+    """w_0 = 1 - n / beta^2 < 0 would reward low goal density at the mean."""
+    from skillplan.propagation import UnscentedTransform
+
+    base = quadratic_problem()
+    with pytest.raises(ValueError, match="sqrt"):
+        Problem(
+            base.dynamics,
+            base.initial_belief,
+            base.goal,
+            T,
+            loss_method="sigma_points",
+            propagator=UnscentedTransform(1.0),
+        )
