@@ -169,8 +169,8 @@ class Problem:
         if loss_method == "sigma_points" and beta**2 < self.state_dim:
             raise ValueError(
                 f"loss_method 'sigma_points' needs beta >= sqrt(n) = "
-                f"{math.sqrt(self.state_dim):.3g} (beta = {beta} gives the centre point a negative weight, which would reward"
-                " low goal density at the mean)"
+                f"{math.sqrt(self.state_dim):.3g} (beta = {beta} gives the centre point a "
+                "negative weight, which would reward low goal density at the mean)"
             )
         self._goal_transform = UnscentedTransform(beta)
 
