@@ -238,6 +238,21 @@ def information_loss(
 # --- closed forms -------------------------------------------------------------
 
 
+def _solve_lower(L: Tensor, rhs: Tensor) -> Tensor:
+    """``L^-1 rhs`` for lower-triangular ``L [..., n, n]`` and ``rhs [..., n, k]``.
+
+    An unbatched ``L`` (one goal, many beliefs) is solved once against all
+    right-hand sides side by side, instead of being broadcast into one small
+    solve per batch element.
+    """
+    if L.dim() > 2:
+        return torch.linalg.solve_triangular(L, rhs, upper=False)
+    n, k = L.shape[-1], rhs.shape[-1]
+    columns = rhs.movedim(-2, 0).reshape(n, -1)  # [n, batch * k]
+    out = torch.linalg.solve_triangular(L, columns, upper=False)
+    return out.reshape(n, *rhs.shape[:-2], k).movedim(0, -2)
+
+
 @register_cross_entropy(Distribution, Gaussian)
 def _ce_moments_gaussian(a: Distribution, b: Gaussian) -> Tensor | Any:
     """E_a[-log N(x | m, S)] needs only the first two moments of ``a``:
@@ -256,9 +271,9 @@ def _ce_moments_gaussian(a: Distribution, b: Gaussian) -> Tensor | Any:
     if mean_a.shape[-1] != n:
         raise ValueError(f"event sizes differ: {mean_a.shape[-1]} vs {n}")
     L = b._unbroadcasted_scale_tril  # broadcasts in the solves; never expanded
-    maha = torch.linalg.solve_triangular(L, (mean_a - b.loc).unsqueeze(-1), upper=False)
+    maha = _solve_lower(L, (mean_a - b.loc).unsqueeze(-1))
     if isinstance(a, Gaussian):  # tr(S^-1 A A^T) = ||L^-1 A||_F^2 from a's Cholesky factor A
-        root = torch.linalg.solve_triangular(L, a._unbroadcasted_scale_tril, upper=False)
+        root = _solve_lower(L, a._unbroadcasted_scale_tril)
         trace = root.pow(2).sum((-2, -1))
     else:  # tr(L^-T L^-1 C) without a square root of C (C may be singular: Dirac)
         assert cov_a is not None
