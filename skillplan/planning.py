@@ -224,7 +224,8 @@ class Problem:
         """sum_t sum_i w_i c(x_t^i, u_t) over sigma points of steps ``0..T-1`` (eq. 20b)."""
         if self.running_cost is None:
             return actions.new_zeros(actions.shape[:-2])
-        points = trajectory.sigma_points[..., :-1, :, :]  # [B, T, P, n]
+        # [B, T, P, n]; a contiguous copy is cheaper than user costs on a strided view
+        points = trajectory.sigma_points[..., :-1, :, :].contiguous()
         values = self.running_cost(points, actions.unsqueeze(-2))  # [B, T, P]
         return (values * trajectory.weights).sum((-2, -1))
 
