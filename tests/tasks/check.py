@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
+import sys
 from types import ModuleType
 from typing import Any
 
@@ -40,3 +42,37 @@ def check_task(module: ModuleType, config: Any, required: tuple[str, ...], seed:
         "same seed gave a different report"
     )
     return report
+
+
+_CLI_ERRORS_SCRIPT = """
+import contextlib, io, json, sys
+from skillplan.cli import main
+out = []
+for args in {cases!r}:
+    sys.argv = ["skillplan", *{command!r}, *args]
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        try:
+            main()
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+    out.append([code, err.getvalue()])
+print(json.dumps(out))
+"""
+
+
+def check_cli_errors(command: list[str], cases: list[list[str]]) -> None:
+    """Each bad-input ``cases`` entry of ``skillplan *command`` exits 2 with one stderr line.
+
+    Runs the real console entry point (``skillplan.cli.main``) in one subprocess.
+    """
+    script = _CLI_ERRORS_SCRIPT.format(cases=cases, command=command)
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
+    )
+    results = json.loads(proc.stdout.strip().splitlines()[-1])
+    for (code, err), args in zip(results, cases, strict=True):
+        assert code == 2, (args, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("skillplan: error:"), (args, err)

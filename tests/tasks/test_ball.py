@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
-import textwrap
 
 import pytest
 import torch
@@ -22,7 +19,7 @@ from skillplan.tasks.ball_dynamics import (
     euler_stopping_distance,
     position,
 )
-from tests.tasks.check import check_task
+from tests.tasks.check import check_cli_errors, check_task
 
 MU, G = 0.04, 9.8
 F64 = torch.float64
@@ -297,36 +294,7 @@ def test_cli_bad_input_exits_2_with_one_line() -> None:
         ["--goal-cov", "0.01", "0.02", "0.02", "0.01"],
         ["--goal-mean", "40", "0"],
     ]
-    script = textwrap.dedent(
-        f"""
-        import contextlib, io, json, sys
-        import skillplan.cli.plan_ball
-        from skillplan.cli import app, main
-        from skillplan.cli.common import plan_app
-        if not any(g.typer_instance is plan_app for g in app.registered_groups):
-            app.add_typer(plan_app, name="plan")
-        out = []
-        for args in {cases!r}:
-            sys.argv = ["skillplan", "plan", "ball", "--reduced", *args]
-            err = io.StringIO()
-            with contextlib.redirect_stderr(err):
-                try:
-                    main()
-                    code = 0
-                except SystemExit as exc:
-                    code = exc.code
-            out.append([code, err.getvalue()])
-        print(json.dumps(out))
-        """
-    )
-    proc = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
-    )
-    results = json.loads(proc.stdout.strip().splitlines()[-1])
-    for (code, err), args in zip(results, cases, strict=True):
-        assert code == 2, (args, err)
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("skillplan: error:"), (args, err)
+    check_cli_errors(["plan", "ball", "--reduced"], cases)
 
 
 def test_cli_writes_report_figure_and_recording(tmp_path) -> None:

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-import textwrap
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -28,7 +25,7 @@ from skillplan.tasks.kalman import (
     kalman_update,
     white_noise_acceleration,
 )
-from tests.tasks.check import check_task
+from tests.tasks.check import check_cli_errors, check_task
 
 D = torch.float64
 REQUIRED = (
@@ -298,36 +295,7 @@ def test_cli_bad_input_exits_2_with_one_line() -> None:
         ["--seeds", "0"],
         ["--anneal", "never"],
     ]
-    script = textwrap.dedent(
-        f"""
-        import contextlib, io, json, sys
-        import skillplan.cli.plan_intercept
-        from skillplan.cli import app, main
-        from skillplan.cli.common import plan_app
-        if not any(g.typer_instance is plan_app for g in app.registered_groups):
-            app.add_typer(plan_app, name="plan")
-        out = []
-        for args in {cases!r}:
-            sys.argv = ["skillplan", "plan", "intercept", "--no-progress", *args]
-            err = io.StringIO()
-            with contextlib.redirect_stderr(err):
-                try:
-                    main()
-                    code = 0
-                except SystemExit as exc:
-                    code = exc.code
-            out.append([code, err.getvalue()])
-        print(json.dumps(out))
-        """
-    )
-    proc = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
-    )
-    results = json.loads(proc.stdout.strip().splitlines()[-1])
-    for (code, err), args in zip(results, cases, strict=True):
-        assert code == 2, (args, err)
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("skillplan: error:"), (args, err)
+    check_cli_errors(["plan", "intercept", "--no-progress"], cases)
 
 
 def _cli() -> typer.Typer:
