@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 from torch import Tensor
@@ -59,22 +60,54 @@ class CEM(Solver):
         history: list[float] = []
         with torch.no_grad():
             for _ in range(self.iterations):
-                noise = torch.randn(
-                    (self.num_samples, *mean.shape), generator=generator, dtype=mean.dtype
-                )
-                samples = problem.clip(mean + std * noise)  # [N, T, m]
-                samples[0] = problem.clip(mean)
+                samples = cem_sample(mean, std, self.num_samples, generator, problem.clip)
                 ev = problem.evaluate(samples)
                 scores = penalised(ev.cost, ev.constraints, self.penalty)
-                scores = torch.nan_to_num(scores, nan=math.inf, posinf=math.inf)
-                elite_idx = scores.topk(self.num_elites, largest=False).indices
+                mean, std, elite_idx = cem_refit(
+                    mean, std, samples, scores, self.num_elites, self.smoothing, self.min_variance
+                )
                 top = int(elite_idx[0])
                 if float(scores[top]) < best_score:
                     best_score, best, best_eval = float(scores[top]), samples[top], ev.select(top)
-                elites = samples[elite_idx]  # [K, T, m]
-                a = self.smoothing
-                mean = a * mean + (1 - a) * elites.mean(0)
-                var = a * std**2 + (1 - a) * elites.var(0, unbiased=False)
-                std = var.clamp_min(self.min_variance).sqrt()
                 history.append(best_score)
         return SolverResult(best, history, self.iterations, evaluation=best_eval)
+
+
+def cem_sample(
+    mean: Tensor,
+    std: Tensor,
+    num_samples: int,
+    generator: torch.Generator,
+    clip: Callable[[Tensor], Tensor],
+) -> Tensor:
+    """``num_samples`` draws ``[N, *mean.shape]`` of ``N(mean, diag(std^2))``, clipped.
+
+    The first sample is the (clipped) mean itself, so the incumbent is always scored.
+    """
+    noise = torch.randn((num_samples, *mean.shape), generator=generator, dtype=mean.dtype)
+    samples = clip(mean + std * noise)
+    samples[0] = clip(mean)
+    return samples
+
+
+def cem_refit(
+    mean: Tensor,
+    std: Tensor,
+    samples: Tensor,
+    scores: Tensor,
+    num_elites: int,
+    smoothing: float = 0.0,
+    min_variance: float = 1e-8,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Refit the sampling Gaussian to the ``num_elites`` lowest scores ``[N]``.
+
+    NaN and +inf scores rank last. Returns the new ``mean``, ``std`` and the elite
+    indices ``[K]``, best first.
+    """
+    scores = torch.nan_to_num(scores, nan=math.inf, posinf=math.inf)
+    elite_idx = scores.topk(num_elites, largest=False).indices
+    elites = samples[elite_idx]
+    a = smoothing
+    mean = a * mean + (1 - a) * elites.mean(0)
+    var = a * std**2 + (1 - a) * elites.var(0, unbiased=False)
+    return mean, var.clamp_min(min_variance).sqrt(), elite_idx
