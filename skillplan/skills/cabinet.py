@@ -1,0 +1,440 @@
+"""Cabinet scenes for "object in cabinet" (Sec. 8.5, App. E.1): boards, compartments, TOML.
+
+The counter is the plane ``z = 0``. A cabinet stands on it beyond the bottle with
+its open front facing ``-x``: two side walls, a back wall, a top board and shelf
+boards, every one an axis-aligned box (no yaw). The lowest compartment has no
+bottom board, its floor is the counter, so a pushed bottle can slide in.
+
+Scene file (``data/scenes/NAME.toml``; every key below is required unless marked
+optional, unknown keys and tables are errors; lengths in metres)::
+
+    name = "cabinet-tall"
+    description = "..."
+    [object]                 # the initial belief of the bottle
+    resting = "upright"      # upright | front | back
+    position = [0.66, 0.0]   # world x, y of the object's centre of mass
+    yaw_deg = 0.0            # about world z, on top of the resting orientation
+    position_std = 0.005     # m, per axis
+    yaw_std_deg = 2.0
+    [cabinet]
+    opening_x = 0.78         # x of the open front (the interior starts here)
+    center_y = 0.0           # y of the interior's centre
+    width = 0.50             # interior extent in y
+    depth = 0.36             # interior extent in x
+    height = 0.62            # interior height (counter to the top board's underside)
+    board = 0.02             # thickness of walls, shelves and top
+    shelves = [0.33]         # lower faces of the shelf boards above the counter, increasing
+    [goal]
+    compartment = 0          # 0 = counter-level (between the counter and the first shelf)
+    samples = 3000           # perturbed samples per stable pose
+    position_std = [0.08, 0.12]   # planar perturbation std (x, y) about the floor centre
+    yaw_std_deg = 40.0
+    seed = 0
+    min_samples = 50         # optional: a pose needs this many kept samples for a component
+    height_std = 0.001       # optional: floor on the fitted position std (the samples'
+                             # height is exact), added in quadrature
+
+Positions of the object are those of its centre of mass (the construction of the
+push collector, :func:`skillplan.skills.sampling._place`); poses ``[..., 7]`` are
+those of the object frame (origin at the bottle's bottom centre), quaternion xyzw.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+import trimesh
+from numpy.typing import ArrayLike, NDArray
+
+from skillplan._paths import SCENES_DIR
+from skillplan.skills.bottle import POSE_NAMES, BottleGeometry
+from skillplan.skills.sampling import _place
+
+__all__ = ["Box", "CabinetScene", "hull_points", "list_scenes", "load_scene", "quat_matrices"]
+
+
+@dataclass(frozen=True, eq=False)
+class Box:
+    """An axis-aligned world box: ``center [3]`` and ``half_extents [3]`` (float64)."""
+
+    name: str
+    center: NDArray[np.float64]
+    half_extents: NDArray[np.float64]
+
+    @classmethod
+    def from_bounds(cls, name: str, lower: ArrayLike, upper: ArrayLike) -> Box:
+        lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+        return cls(name, (lo + hi) / 2, (hi - lo) / 2)
+
+    @property
+    def lower(self) -> NDArray[np.float64]:
+        return self.center - self.half_extents
+
+    @property
+    def upper(self) -> NDArray[np.float64]:
+        return self.center + self.half_extents
+
+    def contains(self, points: NDArray[np.float64], atol: float = 1e-9) -> NDArray[np.bool_]:
+        """Whether each point ``[..., 3]`` lies inside (within ``atol``), ``[...]``."""
+        d = np.abs(np.asarray(points, dtype=np.float64) - self.center) - self.half_extents
+        return np.all(d <= atol, axis=-1)
+
+    def mesh(self) -> trimesh.Trimesh:
+        """The box as a triangle mesh (world coordinates)."""
+        return trimesh.creation.box(
+            extents=2 * self.half_extents,
+            transform=trimesh.transformations.translation_matrix(self.center),
+        )
+
+
+def quat_matrices(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrices ``[..., 3, 3]`` of unit quaternions ``[..., 4]`` (xyzw)."""
+    x, y, z, w = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
+    rows = (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+        (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+        (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
+    )
+    return np.stack([np.stack(r, -1) for r in rows], -2)
+
+
+def hull_points(poses: ArrayLike, geometry: BottleGeometry) -> NDArray[np.float64]:
+    """World positions ``[..., V, 3]`` of the hull vertices at object poses ``[..., 7]``."""
+    p = np.asarray(poses, dtype=np.float64)
+    rot = quat_matrices(p[..., 3:])
+    return np.einsum("...ij,vj->...vi", rot, geometry.hull_vertices) + p[..., None, :3]
+
+
+@dataclass(frozen=True, eq=False)
+class CabinetScene:
+    """A counter, a cabinet with shelves, the bottle's initial belief and the goal settings.
+
+    Build one with :func:`load_scene`, which also checks it against the object.
+    Angles are stored in radians; see the module docstring for the meaning of each
+    field (``object_*`` = ``[object]``, ``goal_*`` = ``[goal]``, the rest ``[cabinet]``).
+    """
+
+    name: str
+    description: str
+    source: Path | None
+    object_resting: int
+    object_position: NDArray[np.float64]
+    object_yaw: float
+    position_std: float
+    yaw_std: float
+    opening_x: float
+    center_y: float
+    width: float
+    depth: float
+    height: float
+    board: float
+    shelves: tuple[float, ...]
+    goal_compartment: int
+    goal_samples: int
+    goal_position_std: NDArray[np.float64]
+    goal_yaw_std: float
+    goal_seed: int
+    goal_min_samples: int = 50
+    goal_height_std: float = 1e-3
+
+    def __post_init__(self) -> None:
+        sizes = {"width": self.width, "depth": self.depth, "height": self.height}
+        sizes |= {"board": self.board, "object position_std": self.position_std}
+        sizes |= {"goal height_std": self.goal_height_std}
+        for key, value in sizes.items():
+            if not value > 0:
+                raise ValueError(f"{key} must be positive, got {value}")
+        if self.yaw_std < 0:
+            raise ValueError(f"object yaw_std_deg must be >= 0, got {np.rad2deg(self.yaw_std)}")
+        if self.goal_position_std.shape != (2,) or not bool(np.all(self.goal_position_std > 0)):
+            raise ValueError(
+                f"goal position_std must be 2 positive values, got {self.goal_position_std}"
+            )
+        if not self.goal_yaw_std >= 0:
+            raise ValueError("goal yaw_std_deg must be >= 0")
+        if self.goal_samples <= 0 or self.goal_min_samples <= 0:
+            raise ValueError("goal samples and min_samples must be positive integers")
+        if self.object_position.shape != (2,) or not np.all(np.isfinite(self.object_position)):
+            raise ValueError("object position must be two finite numbers [x, y]")
+        if not 0 <= self.object_resting < len(POSE_NAMES):
+            raise ValueError(f"object resting must be one of {', '.join(POSE_NAMES)}")
+        self._check_shelves()
+        n = len(self.shelves) + 1
+        if not 0 <= self.goal_compartment < n:
+            raise ValueError(
+                f"goal compartment {self.goal_compartment} is out of range: "
+                f"the cabinet has {n} compartments (0..{n - 1})"
+            )
+
+    def _check_shelves(self) -> None:
+        b = self.board
+        for s in self.shelves:
+            if s <= 0:
+                raise ValueError(f"floating shelf at {s:g} m: at or below the counter")
+            if s >= self.height:
+                raise ValueError(
+                    f"floating shelf at {s:g} m: at or above the top board "
+                    f"(interior height {self.height:g} m)"
+                )
+            if s + b > self.height:
+                raise ValueError(
+                    f"shelf at {s:g} m overlaps the top board "
+                    f"(its upper face {s + b:g} m > interior height {self.height:g} m)"
+                )
+        for lo, hi in zip(self.shelves, self.shelves[1:], strict=False):
+            if hi <= lo:
+                raise ValueError(f"shelves must be listed in increasing order, got {self.shelves}")
+            if hi - lo < b:
+                raise ValueError(
+                    f"shelves at {lo:g} and {hi:g} m overlap (spacing {hi - lo:g} m "
+                    f"< board thickness {b:g} m)"
+                )
+
+    # -- geometry -------------------------------------------------------------------------
+
+    @property
+    def interior(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Lower and upper corners ``[3]`` of the whole interior (counter to the top board)."""
+        lo = np.array([self.opening_x, self.center_y - self.width / 2, 0.0])
+        hi = np.array([self.opening_x + self.depth, self.center_y + self.width / 2, self.height])
+        return lo, hi
+
+    @property
+    def outer(self) -> Box:
+        """The cabinet's bounding box (all boards)."""
+        lo, hi = self.interior
+        b = self.board
+        return Box.from_bounds("cabinet", lo - np.array([0.0, b, 0.0]), hi + b)
+
+    def boards(self) -> list[Box]:
+        """Every solid board: side walls, back, top, shelves (they touch, never overlap)."""
+        (x0, y0, _), (x1, y1, h) = self.interior
+        b = self.board
+        out = [
+            Box.from_bounds("wall_left", [x0, y0 - b, 0.0], [x1 + b, y0, h]),
+            Box.from_bounds("wall_right", [x0, y1, 0.0], [x1 + b, y1 + b, h]),
+            Box.from_bounds("back", [x1, y0, 0.0], [x1 + b, y1, h]),
+            Box.from_bounds("top", [x0, y0 - b, h], [x1 + b, y1 + b, h + b]),
+        ]
+        for i, s in enumerate(self.shelves):
+            out.append(Box.from_bounds(f"shelf{i}", [x0, y0, s], [x1, y1, s + b]))
+        return out
+
+    def compartment(self, index: int | None = None) -> Box:
+        """Interior volume of compartment ``index`` (default: the goal's).
+
+        Floor: the counter (index 0) or the top face of the shelf below; ceiling: the
+        underside of the next shelf or of the top board; sides: the walls' inner faces;
+        front: ``opening_x``.
+        """
+        i = self.goal_compartment if index is None else index
+        n = len(self.shelves) + 1
+        if not 0 <= i < n:
+            raise ValueError(f"compartment {i} is out of range 0..{n - 1}")
+        floors = (0.0, *(s + self.board for s in self.shelves))
+        ceilings = (*self.shelves, self.height)
+        (x0, y0, _), (x1, y1, _) = self.interior
+        return Box.from_bounds(f"compartment{i}", [x0, y0, floors[i]], [x1, y1, ceilings[i]])
+
+    def initial_pose(self, geometry: BottleGeometry) -> NDArray[np.float64]:
+        """World pose ``[7]`` of the object frame for the mean initial belief.
+
+        The resting quaternion composed with ``object_yaw`` about world ``z``, the
+        centre of mass above ``object_position``, resting on the counter.
+        """
+        return _place(geometry, self.object_resting, self.object_position, self.object_yaw)
+
+    def contains(
+        self, poses: ArrayLike, geometry: BottleGeometry, index: int | None = None
+    ) -> NDArray[np.bool_]:
+        """Whether every hull vertex at each pose ``[N, 7]`` is inside the compartment, ``[N]``."""
+        inside = self.compartment(index).contains(hull_points(poses, geometry))
+        return np.asarray(inside.all(axis=-1), dtype=np.bool_)
+
+    def meshes(self) -> trimesh.Trimesh:
+        """All boards as one mesh (world coordinates), for Rerun and figures."""
+        mesh = trimesh.util.concatenate([b.mesh() for b in self.boards()])
+        assert isinstance(mesh, trimesh.Trimesh)
+        return mesh
+
+    def check_object(self, geometry: BottleGeometry) -> None:
+        """Raise ``ValueError`` if the object cannot start where it does or never fits.
+
+        The goal compartment must be taller than the object in its lowest resting
+        pose, and the object's initial hull (its bounding box) must stay clear of
+        the cabinet's bounding box.
+        """
+        tops = []
+        for p in geometry.poses:
+            tops.append(
+                float(hull_points(np.r_[0.0, 0.0, p.height, p.quaternion], geometry)[:, 2].max())
+            )
+        room = self.compartment()
+        clear = float(2 * room.half_extents[2])
+        if clear <= min(tops):
+            raise ValueError(
+                f"goal compartment {self.goal_compartment} is {clear:g} m high, lower than the "
+                f"object's lowest resting height {min(tops):g} m: no pose can fit"
+            )
+        pts = hull_points(self.initial_pose(geometry), geometry)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        cab = self.outer
+        if bool(np.all(hi > cab.lower) and np.all(lo < cab.upper)):
+            raise ValueError(
+                f"the cabinet (x >= {cab.lower[0]:g}, y in [{cab.lower[1]:g}, {cab.upper[1]:g}]) "
+                f"overlaps the object's initial pose (x in [{lo[0]:.3f}, {hi[0]:.3f}], "
+                f"y in [{lo[1]:.3f}, {hi[1]:.3f}])"
+            )
+
+
+# -- TOML -------------------------------------------------------------------------------
+
+_SCHEMA: dict[str, dict[str, tuple[type, bool]]] = {
+    "": {"name": (str, True), "description": (str, True)},
+    "object": {
+        "resting": (str, True),
+        "position": (list, True),
+        "yaw_deg": (float, True),
+        "position_std": (float, True),
+        "yaw_std_deg": (float, True),
+    },
+    "cabinet": {
+        "opening_x": (float, True),
+        "center_y": (float, True),
+        "width": (float, True),
+        "depth": (float, True),
+        "height": (float, True),
+        "board": (float, True),
+        "shelves": (list, True),
+    },
+    "goal": {
+        "compartment": (int, True),
+        "samples": (int, True),
+        "position_std": (list, True),
+        "yaw_std_deg": (float, True),
+        "seed": (int, True),
+        "min_samples": (int, False),
+        "height_std": (float, False),
+    },
+}
+
+
+def _typed(where: str, value: Any, kind: type) -> Any:
+    """``value`` checked against ``kind`` (an int is a float; a list holds floats)."""
+    ok_float = isinstance(value, int | float) and not isinstance(value, bool)
+    if kind is float and ok_float:
+        return float(value)
+    if kind is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if kind is str and isinstance(value, str):
+        return value
+    if kind is list and isinstance(value, list):
+        if all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+            return [float(v) for v in value]
+        raise ValueError(f"{where} must be a list of numbers, got {value!r}")
+    expected = {float: "a number", int: "an integer", str: "a string", list: "a list"}[kind]
+    raise ValueError(f"{where} must be {expected}, got {type(value).__name__} {value!r}")
+
+
+def _parse(data: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Check tables, keys and types against the schema; returns ``{table: {key: value}}``."""
+    tables = {k for k in _SCHEMA if k}
+    top = {k: v for k, v in data.items() if k not in tables}
+    out: dict[str, dict[str, Any]] = {}
+    for table, schema in _SCHEMA.items():
+        section = top if table == "" else data.get(table)
+        label = f"[{table}] " if table else ""
+        if section is None:
+            raise ValueError(f"missing table [{table}]")
+        if not isinstance(section, dict):
+            raise ValueError(f"{table} must be a table")
+        unknown = sorted(set(section) - set(schema))
+        if unknown:
+            raise ValueError(f"unknown {label}keys {unknown}")
+        missing = sorted(k for k, (_, required) in schema.items() if required and k not in section)
+        if missing:
+            raise ValueError(f"missing {label}keys {missing}")
+        out[table] = {k: _typed(f"{label}{k}", v, schema[k][0]) for k, v in section.items()}
+    return out
+
+
+def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> CabinetScene:
+    """A :class:`CabinetScene` from parsed TOML (geometry-independent checks only)."""
+    p = _parse(data)
+    obj, cab, goal = p["object"], p["cabinet"], p["goal"]
+    if obj["resting"] not in POSE_NAMES:
+        raise ValueError(
+            f"[object] resting must be one of {', '.join(POSE_NAMES)}, got {obj['resting']!r}"
+        )
+    if len(obj["position"]) != 2 or len(goal["position_std"]) != 2:
+        raise ValueError("[object] position and [goal] position_std must hold 2 numbers (x, y)")
+    extra = {}
+    if "min_samples" in goal:
+        extra["goal_min_samples"] = goal["min_samples"]
+    if "height_std" in goal:
+        extra["goal_height_std"] = goal["height_std"]
+    return CabinetScene(
+        name=p[""]["name"],
+        description=p[""]["description"],
+        source=source,
+        object_resting=POSE_NAMES.index(obj["resting"]),
+        object_position=np.asarray(obj["position"], dtype=np.float64),
+        object_yaw=float(np.deg2rad(obj["yaw_deg"])),
+        position_std=obj["position_std"],
+        yaw_std=float(np.deg2rad(obj["yaw_std_deg"])),
+        opening_x=cab["opening_x"],
+        center_y=cab["center_y"],
+        width=cab["width"],
+        depth=cab["depth"],
+        height=cab["height"],
+        board=cab["board"],
+        shelves=tuple(cab["shelves"]),
+        goal_compartment=goal["compartment"],
+        goal_samples=goal["samples"],
+        goal_position_std=np.asarray(goal["position_std"], dtype=np.float64),
+        goal_yaw_std=float(np.deg2rad(goal["yaw_std_deg"])),
+        goal_seed=goal["seed"],
+        **extra,
+    )
+
+
+def list_scenes() -> list[str]:
+    """Names of the shipped scenes (``data/scenes/*.toml``)."""
+    return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+
+
+def load_scene(name_or_path: str | Path, geometry: BottleGeometry | None = None) -> CabinetScene:
+    """Read a scene: a bare name from ``data/scenes/``, anything else as a path.
+
+    The scene is checked against ``geometry`` (default: the generated bottle), see
+    :meth:`CabinetScene.check_object`.
+
+    Raises:
+        ValueError: one line naming the file and the problem (unknown scene, TOML
+            syntax, unknown/missing keys, wrong types, non-positive sizes, overlapping
+            or floating shelves, compartment out of range or too low, a cabinet
+            overlapping the object's initial pose).
+    """
+    text = str(name_or_path)
+    if isinstance(name_or_path, Path) or "/" in text or text.endswith(".toml"):
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise ValueError(f"scene file {path} does not exist")
+    else:
+        path = SCENES_DIR / f"{text}.toml"
+        if not path.is_file():
+            raise ValueError(f"unknown scene {text!r}; known scenes: {', '.join(list_scenes())}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ValueError(f"scene {path}: not valid TOML: {err}") from err
+    try:
+        scene = scene_from_dict(data, source=path)
+        scene.check_object(geometry or BottleGeometry.build())
+    except ValueError as err:
+        raise ValueError(f"scene {path}: {err}") from err
+    return scene
