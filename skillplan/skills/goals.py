@@ -1,0 +1,218 @@
+"""Goal distributions for "object in cabinet" (App. E.1, "Generating Goal Distributions").
+
+The pipeline, for the goal compartment of a :class:`~skillplan.skills.cabinet.CabinetScene`:
+
+1. the object's stable poses (``geometry.poses``: upright, front, back), each placed
+   with its centre of mass above the centre of the compartment floor, resting on it;
+2. ``samples`` planar Gaussian perturbations ``(dx, dy, dyaw)`` of each, the yaw
+   about the vertical through the centre of mass;
+3. samples whose convex hull collides with a board are rejected (FCL through one
+   ``trimesh.collision.CollisionManager`` holding the boards, reused for every check;
+   the hull is moved by ``set_transform``);
+4. the remaining samples must lie inside the compartment (every hull vertex);
+5. a :class:`~skillplan.distributions.PoseMixture` (Gaussian position x Bingham
+   orientation) is fitted by EM with one component per stable pose that kept at
+   least ``min_samples`` samples, initialised from the per-pose labels.
+
+A sample resting on a shelf touches that shelf's top face; the collision check
+therefore lifts every sample by :data:`SUPPORT_GAP` so that contact with the
+supporting surface is not a collision (side and ceiling contacts still are).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import trimesh
+from numpy.typing import NDArray
+from torch import Tensor
+
+from skillplan.distributions import PoseMixture
+from skillplan.fitting import fit_pose_mixture
+from skillplan.skills.bottle import BottleGeometry
+from skillplan.skills.cabinet import CabinetScene, quat_matrices
+
+__all__ = ["SUPPORT_GAP", "BoardCollisionChecker", "GoalSet", "generate_goal", "perturbed_poses"]
+
+SUPPORT_GAP = 1e-4
+"""Lift (m) of a sample for the collision check: resting on a shelf is not colliding with it."""
+
+
+@dataclass(frozen=True, eq=False)
+class GoalSet:
+    """A fitted goal mixture and the samples it came from (float64 tensors).
+
+    Attributes:
+        mixture: ``K``-component pose mixture over ``[..., 7]`` poses (position + xyzw).
+        samples: ``[N, 7]`` kept samples (collision-free, contained).
+        labels: ``[N]`` resting-pose index (into ``geometry.poses``) of each kept sample.
+        pose_names: names of the kept poses, in component order.
+        rejected_collision: ``[M, 7]`` samples whose hull collides with a board.
+        rejected_outside: ``[L, 7]`` collision-free samples not inside the compartment.
+        stats: counts per stage and pose, ``seconds_per_check`` of the FCL test, the seed.
+    """
+
+    mixture: PoseMixture
+    samples: Tensor
+    labels: Tensor
+    pose_names: tuple[str, ...]
+    rejected_collision: Tensor
+    rejected_outside: Tensor
+    stats: dict[str, Any]
+
+    @property
+    def components(self) -> Tensor:
+        """``[N]`` mixture component of each kept sample (its pose's position in ``pose_names``)."""
+        resting = torch.tensor([self.stats["resting"][n] for n in self.pose_names])
+        return (self.labels.unsqueeze(-1) == resting).long().argmax(-1)
+
+
+class BoardCollisionChecker:
+    """FCL collision test of the object's convex hull against a scene's boards.
+
+    One ``CollisionManager`` holds the boards and another the hull; every check
+    moves the hull with ``set_transform`` and asks ``in_collision_other``.
+
+    Args:
+        scene: its :meth:`~skillplan.skills.cabinet.CabinetScene.boards` are the obstacles.
+        geometry: the object; its convex hull is the moving body.
+    """
+
+    def __init__(self, scene: CabinetScene, geometry: BottleGeometry) -> None:
+        self._boards = trimesh.collision.CollisionManager()
+        for box in scene.boards():
+            self._boards.add_object(box.name, box.mesh())
+        self._object = trimesh.collision.CollisionManager()
+        hull = trimesh.Trimesh(geometry.hull_vertices, geometry.hull_faces, process=False)
+        self._object.add_object("object", hull)
+
+    def collides(self, poses: NDArray[np.float64]) -> tuple[NDArray[np.bool_], float]:
+        """Whether the hull at each pose ``[N, 7]`` collides with a board, ``[N]``.
+
+        Returns:
+            ``(in collision [N], seconds per check)``; the time covers
+            ``set_transform`` and the collision query of each pose.
+        """
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 7)
+        transforms = np.zeros((len(p), 4, 4))
+        transforms[:, :3, :3] = quat_matrices(p[:, 3:])
+        transforms[:, :3, 3] = p[:, :3]
+        transforms[:, 3, 3] = 1.0
+        out = np.zeros(len(p), dtype=bool)
+        start = time.perf_counter()
+        for i, t in enumerate(transforms):  # FCL answers one query at a time
+            self._object.set_transform("object", t)
+            out[i] = self._boards.in_collision_other(self._object)
+        elapsed = time.perf_counter() - start
+        return out, elapsed / max(len(p), 1)
+
+
+def perturbed_poses(
+    scene: CabinetScene,
+    geometry: BottleGeometry,
+    rng: np.random.Generator,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Steps 1-2: ``samples`` planar perturbations of every stable pose on the compartment floor.
+
+    The centre of mass sits at ``floor centre + (dx, dy)`` with ``(dx, dy) ~
+    N(0, diag(goal_position_std^2))``; the orientation is ``R_z(dyaw) * q_rest``
+    with ``dyaw ~ N(0, goal_yaw_std^2)``; the origin rests at the pose's resting
+    height above the floor.
+
+    Returns:
+        ``(poses [P * samples, 7], resting index [P * samples])``, pose-major.
+    """
+    room = scene.compartment()
+    floor = float(room.lower[2])
+    n, k = scene.goal_samples, len(geometry.poses)
+    d = rng.standard_normal((k, n, 3)) * np.r_[scene.goal_position_std, scene.goal_yaw_std]
+    rest_q = np.stack([p.quaternion for p in geometry.poses])  # [P, 4]
+    heights = np.array([p.height for p in geometry.poses])  # [P]
+    half = d[..., 2] / 2
+    yaw_q = np.stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)], -1)
+    quat = _quat_multiply(yaw_q, rest_q[:, None, :])  # [P, n, 4]
+    com = np.einsum("pnij,j->pni", quat_matrices(quat), geometry.center_mass)
+    xy = room.center[:2] + d[..., :2] - com[..., :2]
+    z = np.broadcast_to(floor + heights[:, None], (k, n))
+    poses = np.concatenate([xy, z[..., None], quat], -1).reshape(-1, 7)
+    labels = np.repeat(np.arange(k), n)
+    return poses, labels
+
+
+def _quat_multiply(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Hamilton products ``a * b`` of xyzw quaternions ``[..., 4]`` (broadcasting)."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        -1,
+    )
+
+
+def generate_goal(
+    scene: CabinetScene, geometry: BottleGeometry | None = None, *, seed: int | None = None
+) -> GoalSet:
+    """Run the App. E.1 pipeline on the scene's goal compartment.
+
+    Args:
+        scene: the cabinet and its ``goal_*`` settings.
+        geometry: the object (default: the generated bottle).
+        seed: seeds the perturbations (default: ``scene.goal_seed``); same seed, same goal.
+
+    Raises:
+        ValueError: if no stable pose keeps ``scene.goal_min_samples`` samples.
+    """
+    g = geometry or BottleGeometry.build()
+    seed = scene.goal_seed if seed is None else int(seed)
+    poses, labels = perturbed_poses(scene, g, np.random.default_rng(seed))
+    lifted = poses + np.r_[0.0, 0.0, SUPPORT_GAP, 0.0, 0.0, 0.0, 0.0]
+    hit, per_check = BoardCollisionChecker(scene, g).collides(lifted)
+    inside = scene.contains(poses, g)
+    outside = ~hit & ~inside
+    ok = ~hit & inside
+    names = [p.name for p in g.poses]
+    counts = {
+        stage: {n: int((mask & (labels == i)).sum()) for i, n in enumerate(names)}
+        for stage, mask in (("collision", hit), ("outside", outside), ("contained", ok))
+    }
+    kept = [i for i, n in enumerate(names) if counts["contained"][n] >= scene.goal_min_samples]
+    if not kept:
+        raise ValueError(
+            f"scene {scene.name}: no resting pose keeps {scene.goal_min_samples} samples in "
+            f"compartment {scene.goal_compartment} (contained: {counts['contained']})"
+        )
+    keep = ok & np.isin(labels, kept)
+    samples = torch.from_numpy(poses[keep])
+    sample_labels = torch.from_numpy(labels[keep])
+    component = torch.from_numpy(np.searchsorted(np.asarray(kept), labels[keep]))
+    mixture = fit_pose_mixture(
+        samples[:, :3], samples[:, 3:], len(kept), init=component, reg=scene.goal_height_std**2
+    )
+    stats: dict[str, Any] = {
+        "seed": seed,
+        "compartment": scene.goal_compartment,
+        "generated": {n: scene.goal_samples for n in names},
+        **counts,
+        "kept": {names[i]: counts["contained"][names[i]] for i in kept},
+        "resting": {n: i for i, n in enumerate(names)},
+        "collision_checks": len(poses),
+        "seconds_per_check": per_check,
+    }
+    return GoalSet(
+        mixture=mixture,
+        samples=samples,
+        labels=sample_labels,
+        pose_names=tuple(names[i] for i in kept),
+        rejected_collision=torch.from_numpy(poses[hit]),
+        rejected_outside=torch.from_numpy(poses[outside]),
+        stats=stats,
+    )
