@@ -34,7 +34,8 @@ from torch import Tensor
 from skillplan.distributions import PoseMixture
 from skillplan.fitting import fit_pose_mixture
 from skillplan.skills.bottle import BottleGeometry
-from skillplan.skills.cabinet import CabinetScene, quat_matrices
+from skillplan.skills.boxes import quat_matrices
+from skillplan.skills.cabinet import CabinetScene
 
 __all__ = ["SUPPORT_GAP", "BoardCollisionChecker", "GoalSet", "generate_goal", "perturbed_poses"]
 

@@ -18,6 +18,7 @@ import tomllib
 from scipy.spatial.transform import Rotation
 
 from skillplan._paths import SCENES_DIR
+from skillplan.skills import cabinet
 from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.cabinet import CabinetScene, list_scenes, load_scene
 
@@ -223,3 +224,14 @@ def test_unknown_scene_and_bad_files(tmp_path):
     with pytest.raises(ValueError, match=r"broken.toml: not valid TOML") as err:
         load_scene(bad)
     assert "\n" not in str(err.value)
+
+
+def test_documented_format_is_a_valid_scene(tmp_path):
+    """The TOML example in the module docstring loads (the format's documentation stays true)."""
+    doc = cabinet.__doc__ or ""
+    block = doc[doc.index('    name = "cabinet-tall"') : doc.index("Positions of the object")]
+    text = "\n".join(line[4:] for line in block.rstrip().splitlines())
+    path = tmp_path / "documented.toml"
+    path.write_text(text + "\n")
+    scene = load_scene(path)
+    assert scene.goal_min_samples == 50 and scene.goal_height_std == 0.001
