@@ -33,6 +33,8 @@ optional, unknown keys and tables are errors; lengths in metres)::
     min_samples = 50         # optional: a pose needs this many kept samples for a component
     height_std = 0.001       # optional: floor on the fitted position std (the samples'
                              # height is exact), added in quadrature
+    tilt_std_deg = 1.0       # optional: floor on the fitted orientation spread (the
+                             # samples are never tilted)
 
 Positions of the object are those of its centre of mass (the construction of the
 push collector, :func:`skillplan.skills.sampling._place`); poses ``[..., 7]`` are
@@ -97,11 +99,13 @@ class CabinetScene:
     goal_seed: int
     goal_min_samples: int = 50
     goal_height_std: float = 1e-3
+    goal_tilt_std: float = float(np.deg2rad(1.0))
 
     def __post_init__(self) -> None:
         sizes = {"width": self.width, "depth": self.depth, "height": self.height}
         sizes |= {"board": self.board, "object position_std": self.position_std}
         sizes |= {"goal height_std": self.goal_height_std}
+        sizes |= {"goal tilt_std_deg": float(np.rad2deg(self.goal_tilt_std))}
         for key, value in sizes.items():
             if not value > 0:
                 raise ValueError(f"{key} must be positive, got {value}")
@@ -276,6 +280,7 @@ _SCHEMA: dict[str, dict[str, tuple[type, bool]]] = {
         "seed": (int, True),
         "min_samples": (int, False),
         "height_std": (float, False),
+        "tilt_std_deg": (float, False),
     },
 }
 
@@ -334,6 +339,8 @@ def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> Cabinet
         extra["goal_min_samples"] = goal["min_samples"]
     if "height_std" in goal:
         extra["goal_height_std"] = goal["height_std"]
+    if "tilt_std_deg" in goal:
+        extra["goal_tilt_std"] = float(np.deg2rad(goal["tilt_std_deg"]))
     return CabinetScene(
         name=p[""]["name"],
         description=p[""]["description"],

@@ -12,7 +12,9 @@ The pipeline, for the goal compartment of a :class:`~skillplan.skills.cabinet.Ca
 4. the remaining samples must lie inside the compartment (every hull vertex);
 5. a :class:`~skillplan.distributions.PoseMixture` (Gaussian position x Bingham
    orientation) is fitted by EM with one component per stable pose that kept at
-   least ``min_samples`` samples, initialised from the per-pose labels.
+   least ``min_samples`` samples, initialised from the per-pose labels; the
+   fitted spread is floored at ``goal_height_std`` in position and
+   ``goal_tilt_std`` in orientation, where the resting samples have none.
 
 A sample resting on a shelf touches that shelf's top face; the collision check
 therefore lifts every sample by :data:`SUPPORT_GAP` so that contact with the
@@ -31,7 +33,7 @@ import trimesh
 from numpy.typing import NDArray
 from torch import Tensor
 
-from skillplan.distributions import PoseMixture
+from skillplan.distributions import Bingham, PoseGaussianBingham, PoseMixture
 from skillplan.fitting import fit_pose_mixture
 from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.boxes import quat_matrices
@@ -159,6 +161,21 @@ def _quat_multiply(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np
     )
 
 
+def _with_tilt_floor(mixture: PoseMixture, tilt_std: float) -> PoseMixture:
+    """Cap the Bingham concentrations at ``-2 / tilt_std^2``.
+
+    Resting samples have no tilt at all, so the MLE concentrations about the two
+    tilt axes hit the fit's floor (-1e5, a 0.26 degree spread); a concentrated
+    Bingham with ``Z_i`` spreads a rotation angle about its axis with variance
+    ``-2 / Z_i`` (``m_i^T q = sin(angle / 2)``), so the cap gives at least
+    ``tilt_std`` of spread about every axis.
+    """
+    c = mixture.components
+    floor = -2.0 / tilt_std**2
+    orientation = Bingham(c.orientation.M, c.orientation.Z.clamp_min(floor), validate_args=False)
+    return PoseMixture(mixture.weights, PoseGaussianBingham(c.position, orientation))
+
+
 def generate_goal(
     scene: CabinetScene, geometry: BottleGeometry | None = None, *, seed: int | None = None
 ) -> GoalSet:
@@ -195,8 +212,11 @@ def generate_goal(
     samples = torch.from_numpy(poses[keep])
     sample_labels = torch.from_numpy(labels[keep])
     component = torch.from_numpy(np.searchsorted(np.asarray(kept), labels[keep]))
-    mixture = fit_pose_mixture(
-        samples[:, :3], samples[:, 3:], len(kept), init=component, reg=scene.goal_height_std**2
+    mixture = _with_tilt_floor(
+        fit_pose_mixture(
+            samples[:, :3], samples[:, 3:], len(kept), init=component, reg=scene.goal_height_std**2
+        ),
+        scene.goal_tilt_std,
     )
     stats: dict[str, Any] = {
         "seed": seed,

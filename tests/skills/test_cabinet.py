@@ -188,6 +188,7 @@ BAD = [
     (_set("cabinet", "board", -0.01), "board must be positive"),
     (_set("goal", "samples", 0), "samples and min_samples must be positive"),
     (_set("goal", "position_std", [0.1, -0.1]), "position_std must be 2 positive"),
+    (_set("goal", "tilt_std_deg", 0.0), "goal tilt_std_deg must be positive"),
     (_set("cabinet", "shelves", [0.2, 0.21]), r"shelves at 0.2 and 0.21 m overlap"),
     (_set("cabinet", "shelves", [0.3, 0.2]), "increasing order"),
     (_set("cabinet", "shelves", [0.7]), "floating shelf at 0.7 m: at or above the top"),
@@ -235,3 +236,4 @@ def test_documented_format_is_a_valid_scene(tmp_path):
     path.write_text(text + "\n")
     scene = load_scene(path)
     assert scene.goal_min_samples == 50 and scene.goal_height_std == 0.001
+    assert scene.goal_tilt_std == pytest.approx(np.deg2rad(1.0))

@@ -238,3 +238,16 @@ def test_no_pose_fits_is_named(geometry):
     scene = reduced("cabinet-dense", goal_position_std=np.array([2.0, 2.0]), goal_min_samples=390)
     with pytest.raises(ValueError, match="no resting pose keeps 390 samples"):
         generate_goal(scene, geometry)
+
+
+def test_fitted_spread_is_floored_where_samples_have_none(tall):
+    """Resting samples have exact height and no tilt: the floors set those spreads."""
+    scene, goal = tall
+    c = goal.mixture.components
+    var = c.position.covariance_matrix.diagonal(dim1=-2, dim2=-1)
+    np.testing.assert_allclose(var[:, 2].sqrt(), scene.goal_height_std, rtol=1e-6)
+    z = c.orientation.Z
+    assert float(z.min()) == pytest.approx(-2 / scene.goal_tilt_std**2)
+    # the yaw spread is fitted (not floored): about -2 / (40 deg)^2 for a 40 deg yaw std
+    yaw_z = z[:, 2]
+    assert bool(((yaw_z > -2 / np.deg2rad(20) ** 2) & (yaw_z < -2 / np.deg2rad(80) ** 2)).all())
