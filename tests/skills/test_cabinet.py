@@ -23,7 +23,18 @@ from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.cabinet import CabinetScene, list_scenes, load_scene
 
 SHIPPED = ("cabinet-tall", "cabinet-dense", "cabinet-offset")
-BASE = tomllib.loads((SCENES_DIR / "cabinet-tall.toml").read_text())
+
+
+def _documented() -> str:
+    """The TOML example of the module docstring (opening 0.78, depth 0.36, shelf 0.33)."""
+    doc = cabinet.__doc__ or ""
+    block = doc[doc.index('    name = "cabinet-tall"') : doc.index("Positions of the object")]
+    return "\n".join(line[4:] for line in block.rstrip().splitlines()) + "\n"
+
+
+# The hand-computed bounds below use the documented example, not the shipped scenes
+# (whose numbers are tuned).
+BASE = tomllib.loads(_documented())
 
 
 @pytest.fixture(scope="module")
@@ -68,14 +79,21 @@ def test_shipped_scenes_load(geometry):
         again = load_scene(SCENES_DIR / f"{name}.toml")
         assert again.shelves == scene.shelves and again.opening_x == scene.opening_x
     tall, dense = load_scene("cabinet-tall"), load_scene("cabinet-dense")
-    assert tall.shelves == (0.33,) and tall.opening_x == 0.78
-    assert dense.shelves == (0.12, 0.24, 0.36, 0.48) and dense.opening_x == 0.97
+    upright = geometry.poses[0]
+    top = float(
+        world_hull(geometry, np.r_[0.0, 0.0, upright.height, upright.quaternion])[:, 2].max()
+    )
+    assert 2 * tall.compartment().half_extents[2] > top  # the upright bottle fits under the shelf
+    assert 2 * dense.compartment().half_extents[2] < top  # ... and does not in the dense one
     offset = load_scene("cabinet-offset")
-    assert offset.center_y != 0 and offset.shelves != tall.shelves != dense.shelves
+    assert offset.center_y != tall.center_y and offset.opening_x != tall.opening_x
+    assert offset.shelves != tall.shelves and offset.shelves != dense.shelves
 
 
-def test_board_and_compartment_bounds_by_hand():
-    s = load_scene("cabinet-tall")  # opening 0.78, y +/-0.25, depth 0.36, height 0.62, board 0.02
+def test_board_and_compartment_bounds_by_hand(tmp_path):
+    s = load_scene(
+        write_scene(tmp_path, lambda d: None)
+    )  # opening 0.78, y +/-0.25, depth 0.36, height 0.62, board 0.02
     bounds = {b.name: (b.lower, b.upper) for b in s.boards()}
     expected = {
         "wall_left": ([0.78, -0.27, 0.0], [1.16, -0.25, 0.62]),
@@ -138,8 +156,8 @@ def test_initial_pose_yaw_and_resting(geometry, tmp_path):
     assert pose[2] == pytest.approx(rest.height)
 
 
-def test_contains_matches_vertex_bounds(geometry):
-    s = load_scene("cabinet-tall")
+def test_contains_matches_vertex_bounds(geometry, tmp_path):
+    s = load_scene(write_scene(tmp_path, lambda d: None))
     rng = np.random.default_rng(3)
     lo, hi = np.array([0.78, -0.25, 0.0]), np.array([1.14, 0.25, 0.33])
     n = 400
@@ -229,11 +247,8 @@ def test_unknown_scene_and_bad_files(tmp_path):
 
 def test_documented_format_is_a_valid_scene(tmp_path):
     """The TOML example in the module docstring loads (the format's documentation stays true)."""
-    doc = cabinet.__doc__ or ""
-    block = doc[doc.index('    name = "cabinet-tall"') : doc.index("Positions of the object")]
-    text = "\n".join(line[4:] for line in block.rstrip().splitlines())
     path = tmp_path / "documented.toml"
-    path.write_text(text + "\n")
+    path.write_text(_documented())
     scene = load_scene(path)
     assert scene.goal_min_samples == 50 and scene.goal_height_std == 0.001
     assert scene.goal_tilt_std == pytest.approx(np.deg2rad(1.0))

@@ -160,7 +160,8 @@ def test_kept_samples_are_collision_free_and_contained(which, request, geometry)
     assert clearance(geometry, scene, kept).min() > -1e-7
     room = scene.compartment()
     top = 0.33 if which == "tall" else 0.12
-    lo, hi = [scene.opening_x, -0.25, 0.0], [scene.opening_x + 0.36, 0.25, top]
+    y0, y1 = scene.center_y - scene.width / 2, scene.center_y + scene.width / 2
+    lo, hi = [scene.opening_x, y0, 0.0], [scene.opening_x + scene.depth, y1, top]
     assert inside_by_hand(geometry, kept, lo, hi).all()
     np.testing.assert_allclose(room.lower, lo, atol=1e-12)
     # every kept sample rests on the floor in the pose of its label
