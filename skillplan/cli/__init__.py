@@ -35,11 +35,13 @@ def root(
 
 # Command modules register themselves on import (keep this list to working commands).
 from skillplan.cli import bench as _bench  # noqa: E402, F401
+from skillplan.cli import bench_solve as _bench_solve  # noqa: E402, F401
 from skillplan.cli import collect as _collect  # noqa: E402, F401
 from skillplan.cli import plan_arm as _plan_arm  # noqa: E402, F401
 from skillplan.cli import plan_ball as _plan_ball  # noqa: E402, F401
 from skillplan.cli import plan_dubins as _plan_dubins  # noqa: E402, F401
 from skillplan.cli import plan_intercept as _plan_intercept  # noqa: E402, F401
+from skillplan.cli import solve as _solve  # noqa: E402, F401
 from skillplan.cli import train as _train  # noqa: E402, F401
 
 for _name, _group in (("plan", plan_app), ("bench", bench_app)):

@@ -13,4 +13,11 @@ that loading a dataset does not pull in the simulator):
 - :mod:`~skillplan.skills.collect`: the resumable parallel collector (``skillplan collect``).
 - :mod:`~skillplan.skills.dataset`: manifest, shards, checksums, the torch loader.
 - :mod:`~skillplan.skills.record`: a Rerun recording of a dataset's pushes.
+- :mod:`~skillplan.skills.cabinet`, :mod:`~skillplan.skills.boxes`: cabinet scenes (TOML), boards.
+- :mod:`~skillplan.skills.goals`: the "object in cabinet" goal mixture (App. E.1).
+- :mod:`~skillplan.skills.pushes`: the planner's push coordinates and their layout.
+- :mod:`~skillplan.skills.costs`: penetration costs of pushes and predicted poses (App. E.4).
+- :mod:`~skillplan.skills.planner`: Monte Carlo chaining and CEM over push sequences (Sec. 8.5).
+- :mod:`~skillplan.skills.execute`: running a plan in PyBullet many times.
+- :mod:`~skillplan.skills.solve`, :mod:`~skillplan.skills.solve_record`: ``skillplan solve``.
 """

@@ -20,6 +20,7 @@ the bottle settles. Pushes whose executed swept pusher misses the bottle's hull
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any
@@ -161,13 +162,21 @@ class PushScene:
 
     Args:
         config: the scene.
+        obstacles: static axis-aligned boxes ``(center [3], half_extents [3])`` in
+            world coordinates (e.g. a cabinet's boards); the data collector has none.
+        obstacle_friction: their lateral friction coefficient.
 
     Example:
         >>> with PushScene(SceneConfig()) as scene:  # doctest: +SKIP
         ...     result = scene.execute(sample_push(seed, scene.geometry, ...))
     """
 
-    def __init__(self, config: SceneConfig) -> None:
+    def __init__(
+        self,
+        config: SceneConfig,
+        obstacles: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]] = (),
+        obstacle_friction: float = 0.5,
+    ) -> None:
         self.config = config
         self.geometry = BottleGeometry.build(config.bottle)
         self.swept = SweptVolumeCheck(self.geometry, config.pusher_radius + config.miss_margin)
@@ -183,6 +192,7 @@ class PushScene:
         )
         plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
         self.counter = pb.createMultiBody(0.0, plane, physicsClientId=c)
+        self.obstacles = [self._box(center, half, obstacle_friction) for center, half in obstacles]
         g = self.geometry
         hull = pb.createCollisionShape(
             pb.GEOM_MESH, vertices=(g.hull_vertices - g.center_mass).tolist(), physicsClientId=c
@@ -209,6 +219,22 @@ class PushScene:
 
             self.pusher = KukaPusher(c, config.pusher_radius, sim, self.counter)
         self._state = pb.saveState(physicsClientId=c)
+
+    def _box(self, center: NDArray, half_extents: NDArray, friction: float) -> int:
+        half = np.asarray(half_extents, dtype=np.float64)
+        if half.shape != (3,) or not bool((half > 0).all()):
+            raise ValueError(f"obstacle half extents must be 3 positive numbers, got {half}")
+        shape = pb.createCollisionShape(
+            pb.GEOM_BOX, halfExtents=half.tolist(), physicsClientId=self._c
+        )
+        body = pb.createMultiBody(
+            0.0,
+            shape,
+            basePosition=np.asarray(center, dtype=np.float64).tolist(),
+            physicsClientId=self._c,
+        )
+        pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=self._c)
+        return int(body)
 
     @property
     def client(self) -> int:

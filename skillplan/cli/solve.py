@@ -1,0 +1,137 @@
+"""``skillplan solve``: push the bottle into the cabinet (Sec. 8.5, App. E.1 and E.4)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from skillplan.cli.common import (
+    DeviceOption,
+    FigureOption,
+    JsonOption,
+    RerunOption,
+    SeedOption,
+    app,
+    check_device,
+    emit,
+    seed_everything,
+)
+
+
+@contextmanager
+def _bars(enabled: bool) -> Iterator[Callable[[str, int], Callable[[], None]]]:
+    from tqdm.auto import tqdm
+
+    bars: list[tqdm] = []
+
+    def make(label: str, total: int) -> Callable[[], None]:
+        bar = tqdm(total=total, desc=label, disable=not enabled, leave=False)
+        bars.append(bar)
+        return lambda: bar.update()
+
+    try:
+        yield make
+    finally:
+        for bar in bars:
+            bar.close()
+
+
+@app.command("solve")
+def solve(
+    scene: Annotated[
+        str, typer.Option(help="Scene name under data/scenes, or a scene TOML file.")
+    ] = "cabinet-tall",
+    model: Annotated[
+        Path | None,
+        typer.Option(help="Push model checkpoint (default: the shipped 2-component MDN)."),
+    ] = None,
+    max_steps: Annotated[int, typer.Option(help="Longest plan tried (pushes).")] = 2,
+    execute: Annotated[
+        int, typer.Option(help="Run the plan this many times in PyBullet (0: plan only).")
+    ] = 0,
+    particles: Annotated[int, typer.Option(help="Belief particles per candidate.")] = 64,
+    samples: Annotated[int, typer.Option(help="CEM candidates per iteration (N).")] = 256,
+    elites: Annotated[int, typer.Option(help="CEM elites (K).")] = 24,
+    iterations: Annotated[int, typer.Option(help="CEM iterations per plan length (I).")] = 10,
+    accept: Annotated[
+        float, typer.Option(help="Predicted success at which a shorter plan is kept.")
+    ] = 0.9,
+    reduced: Annotated[
+        bool, typer.Option(help="Tiny search settings for tests and smoke runs.")
+    ] = False,
+    progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
+    seed: SeedOption = 0,
+    device: DeviceOption = "cpu",
+    json_path: JsonOption = None,
+    rerun: RerunOption = None,
+    figure: FigureOption = None,
+) -> None:
+    """Plan pushes that put the bottle in the scene's cabinet, and optionally execute them.
+
+    Generates the goal mixture over resting poses inside the cabinet (App. E.1),
+    searches 1- then 2-push plans with CEM scored by Monte Carlo chaining through
+    the learned push model (cross-entropy of the goal under the predicted
+    particles plus collision costs), keeps the shortest plan predicted to succeed,
+    and with --execute N runs it N times in PyBullet under the data's domain
+    randomisation. Prints scene, steps, predicted_cross_entropy,
+    executed_success_rate and wall_time_s.
+
+    Examples:
+
+      skillplan solve --execute 50 --rerun solve.rrd
+
+      skillplan solve --scene cabinet-dense --execute 50 --json dense.json
+
+      skillplan solve --scene my-cabinet.toml --max-steps 3 --figure plan.png
+
+      skillplan solve --reduced --execute 2 --no-progress
+    """
+    from skillplan.skills.planner import PlannerConfig
+    from skillplan.skills.solve import DEFAULT_MODEL
+    from skillplan.skills.solve import solve as run_solve
+
+    if check_device(device).type != "cpu":
+        raise ValueError("skillplan solve runs on the CPU (the simulator and small batches)")
+    if max_steps < 1:
+        raise ValueError(f"--max-steps must be at least 1, got {max_steps}")
+    if execute < 0:
+        raise ValueError(f"--execute must be >= 0, got {execute}")
+    if reduced:
+        config = PlannerConfig(
+            particles=16,
+            eval_particles=64,
+            samples=32,
+            elites=6,
+            iterations=2,
+            max_steps=max_steps,
+            accept=accept,
+        )
+    else:
+        config = PlannerConfig(
+            particles=particles,
+            samples=samples,
+            elites=elites,
+            iterations=iterations,
+            max_steps=max_steps,
+            accept=accept,
+        )
+    seed_everything(seed)
+    with _bars(progress) as bars:
+        result = run_solve(
+            scene, model or DEFAULT_MODEL, config, execute=execute, seed=seed, progress=bars
+        )
+    if rerun is not None:
+        from skillplan.skills.solve_record import record_solve
+
+        record_solve(result, rerun)
+        result.report["rerun"] = str(rerun)
+    if figure is not None:
+        from skillplan.skills.solve_record import plot_solve
+
+        plot_solve(result, figure)
+        result.report["figure"] = str(figure)
+    emit(result.report, json_path)

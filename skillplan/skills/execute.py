@@ -1,0 +1,114 @@
+"""Run a push plan in PyBullet, many times, and count how often the object ends in the goal.
+
+Each execution draws the object's true initial pose from the initial belief (as
+the planner's particles are drawn) and every push under the data collector's
+domain randomisation (friction, height, lateral and direction noise, speed:
+:func:`skillplan.skills.sampling.randomized_push`). The first push is laid out
+against the belief's mean pose, later pushes against the pose observed after the
+previous one (:mod:`skillplan.skills.planner`). An execution succeeds when the
+object has come to rest in one of its resting poses with its whole hull inside
+the goal volume.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import Tensor
+
+from skillplan.skills._poses import to_object_frame
+from skillplan.skills.planner import perturb_poses
+from skillplan.skills.pushes import PushGeometry
+from skillplan.skills.sampling import randomized_push
+from skillplan.skills.scene import PushScene, SceneConfig
+
+__all__ = ["Execution", "execute_plan"]
+
+
+@dataclass(frozen=True)
+class Execution:
+    """One run of a plan.
+
+    Attributes:
+        poses: ``[S + 1, 7]`` object poses: initial and after each push.
+        starts, ends: ``[S, 3]`` executed (noisy) end-effector segments.
+        settled: whether every push ended with the object at rest in a resting pose.
+        success: settled and inside the goal volume at the end.
+    """
+
+    poses: NDArray[np.float64]
+    starts: NDArray[np.float64]
+    ends: NDArray[np.float64]
+    settled: bool
+    success: bool
+
+
+def execute_plan(
+    theta: Tensor,
+    pushes: PushGeometry,
+    config: SceneConfig,
+    obstacles: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    initial_mean: Tensor,
+    position_std: float,
+    yaw_std: float,
+    contains: Callable[[Tensor], Tensor],
+    runs: int,
+    seed: int = 0,
+    progress: Callable[[], None] | None = None,
+) -> list[Execution]:
+    """Execute ``theta [S, 5]`` ``runs`` times (module docstring).
+
+    Args:
+        theta: the plan's push coordinates.
+        pushes: the push layout used by the planner.
+        config: the push scene (pusher, object, randomisation, simulator settings).
+        obstacles: static boxes ``(center, half_extents)`` (the cabinet's boards).
+        initial_mean, position_std, yaw_std: the initial belief.
+        contains: goal-volume test of poses ``[..., 7]`` -> bool ``[...]``.
+        runs: executions.
+        seed: seeds the initial poses and the randomisation of every push.
+        progress: called after each execution.
+    """
+    generator = torch.Generator().manual_seed(int(seed))
+    mean = initial_mean.to(pushes.dtype)
+    starts = perturb_poses(mean, pushes.com, runs, position_std, yaw_std, generator)
+    out = []
+    with PushScene(config, obstacles) as scene:
+        for run in range(runs):
+            pose = starts[run].numpy()
+            poses, seg_starts, seg_ends, settled = [pose], [], [], True
+            for step in range(theta.shape[0]):
+                anchor = mean if step == 0 else torch.from_numpy(pose)
+                start, end, quat = (t.numpy() for t in pushes.segment(anchor, theta[step]))
+                push = randomized_push(
+                    scene.geometry,
+                    config.sampling,
+                    pose,
+                    to_object_frame(pose, start, quat),
+                    to_object_frame(pose, end, quat),
+                    config.pusher_radius,
+                    seed=int(np.random.SeedSequence([seed, run, step]).generate_state(1)[0]),
+                )
+                result = scene.execute(push)
+                settled = settled and result.settled and result.final_resting >= 0
+                pose = result.final_pose
+                poses.append(pose)
+                seg_starts.append(push.exec_start)
+                seg_ends.append(push.exec_end)
+            inside = bool(contains(torch.from_numpy(pose)))
+            out.append(
+                Execution(
+                    np.stack(poses),
+                    np.stack(seg_starts),
+                    np.stack(seg_ends),
+                    settled,
+                    settled and inside,
+                )
+            )
+            if progress is not None:
+                progress()
+    return out

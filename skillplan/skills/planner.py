@@ -1,0 +1,301 @@
+"""Skill planning to a goal mixture with a learned push model (Sec. 8.5, App. E.4).
+
+A plan is a sequence of ``S`` pushes, each given by the five push coordinates of
+:mod:`skillplan.skills.pushes`. It is scored by **Monte Carlo chaining** (Sec.
+8.5): particles of the initial belief are pushed through the skill-effect model,
+one sample per particle and step, ``x_{t+1} ~ f(x_t, theta_t)``, and the terminal
+particles give the cross-entropy of the goal mixture under the predicted terminal
+distribution (the I-projection form, ``-1/P sum_i log p_goal(x_T^i)``). The
+costs of App. E.4 and the scene (:mod:`skillplan.skills.costs`) are added:
+
+``J = CE + w_pre * pre-push penetration + w_path * end-effector path penetration
++ w_obj * predicted object penetration``, each averaged over particles and summed
+over steps.
+
+CEM (App. D.2) searches ``[S, 5]`` within the training data's push ranges, for
+``S = 1, 2, ..., max_steps``; the shortest plan whose predicted success (fraction
+of fresh particles ending inside the goal compartment) reaches ``accept`` is
+kept, otherwise the one with the highest predicted success.
+
+The first push is laid out against the belief's mean pose (what the robot
+believes when it commits to the push) and applied to every particle; later
+pushes are laid out against each particle's own pose, because the robot looks
+at the object again before each push (as :func:`execute_plan` does).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import roma
+import torch
+from torch import Tensor
+
+from skillplan._validation import check_positive_int
+from skillplan.skills.costs import object_penetration, path_penetration
+from skillplan.skills.pushes import THETA_NAMES, PushGeometry
+from skillplan.solvers.cem import cem_refit, cem_sample
+
+__all__ = ["Chain", "PlannerConfig", "SkillPlan", "SkillPlanner", "perturb_poses"]
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of :class:`SkillPlanner`.
+
+    Attributes:
+        particles: initial-belief particles per candidate during the search.
+        eval_particles: fresh particles for the final check of each plan length.
+        samples, elites, iterations: CEM's ``N``, ``K`` and ``I`` (App. D.2).
+        max_steps: longest plan tried.
+        accept: predicted success that stops the search at a shorter plan.
+        init_std, min_std: CEM's initial and smallest standard deviation, as
+            fractions of each push coordinate's range.
+        prepush_weight, path_weight, object_weight: weights (per metre of
+            penetration) of the pre-push, end-effector path and object costs.
+    """
+
+    particles: int = 64
+    eval_particles: int = 512
+    samples: int = 256
+    elites: int = 24
+    iterations: int = 10
+    max_steps: int = 2
+    accept: float = 0.9
+    init_std: float = 0.5
+    min_std: float = 0.01
+    prepush_weight: float = 1000.0
+    path_weight: float = 1000.0
+    object_weight: float = 1000.0
+
+    def __post_init__(self) -> None:
+        for name in ("particles", "eval_particles", "samples", "elites", "iterations"):
+            check_positive_int(name, getattr(self, name))
+        if not isinstance(self.max_steps, int) or self.max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer, got {self.max_steps!r}")
+        if self.elites > self.samples:
+            raise ValueError("elites must not exceed samples")
+        if not 0.0 <= self.accept <= 1.0:
+            raise ValueError(f"accept must lie in [0, 1], got {self.accept}")
+        if not 0 < self.min_std <= self.init_std:
+            raise ValueError("need 0 < min_std <= init_std")
+
+
+def perturb_poses(
+    mean: Tensor,
+    com: Tensor,
+    n: int,
+    position_std: float,
+    yaw_std: float,
+    generator: torch.Generator,
+) -> Tensor:
+    """``n`` poses ``[n, 7]`` about ``mean [7]``: planar Gaussian COM shift and yaw about the COM.
+
+    The object keeps its resting tilt and height; ``com [3]`` is its centre of mass
+    in the object frame.
+    """
+    dtype = mean.dtype
+    noise = torch.randn(n, 3, generator=generator, dtype=dtype)
+    yaw = noise[:, 2] * yaw_std
+    turn = torch.zeros(n, 4, dtype=dtype)
+    turn[:, 2], turn[:, 3] = torch.sin(yaw / 2), torch.cos(yaw / 2)
+    quat = roma.quat_product(turn, mean[3:].expand(n, 4))
+    center = mean[:3] + roma.unitquat_to_rotmat(mean[3:]) @ com
+    center = center + torch.cat([position_std * noise[:, :2], torch.zeros(n, 1, dtype=dtype)], 1)
+    origin = center - (roma.unitquat_to_rotmat(quat) @ com.unsqueeze(-1)).squeeze(-1)
+    return torch.cat([origin, quat], -1)
+
+
+@dataclass
+class Chain:
+    """Monte Carlo chaining of candidate plans ``[N, S, 5]`` through the model.
+
+    Attributes:
+        poses: ``S + 1`` tensors ``[N, P, 7]``: the particles before each push and at the end.
+        starts, ends: ``S`` tensors ``[N, P, 3]``: world end-effector segments.
+        prepush, path, collision: ``[N]`` penetration costs summed over steps (m).
+    """
+
+    poses: list[Tensor]
+    starts: list[Tensor]
+    ends: list[Tensor]
+    prepush: Tensor
+    path: Tensor
+    collision: Tensor
+
+
+@dataclass
+class SkillPlan:
+    """The chosen plan and what the planner predicted for it."""
+
+    theta: Tensor  # [S, 5]
+    cross_entropy: float
+    predicted_success: float
+    cost: float
+    chain: Chain  # of theta with the eval particles (N = 1)
+    tried: list[dict[str, Any]] = field(default_factory=list)
+    wall_time_s: float = 0.0
+    seed: int = 0
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.theta.shape[0])
+
+    def steps(self) -> list[dict[str, Any]]:
+        """``[{skill, params}]`` with the push coordinates (and the first push in world terms)."""
+        out = []
+        for s in range(self.num_steps):
+            params: dict[str, Any] = {
+                k: float(v) for k, v in zip(THETA_NAMES, self.theta[s], strict=True)
+            }
+            params["yaw_deg"] = math.degrees(params["yaw"])
+            if s == 0:
+                params["start_world"] = self.chain.starts[0][0, 0].tolist()
+                params["end_world"] = self.chain.ends[0][0, 0].tolist()
+            out.append({"skill": "push", "params": params})
+        return out
+
+
+class SkillPlanner:
+    """CEM over push sequences scored by Monte Carlo chaining (module docstring).
+
+    Args:
+        model: skill-effect model with ``sample(initial [..., 7], push [..., 14], generator)``.
+        pushes: the push layout (object, data ranges, pusher radius).
+        goal_log_prob: ``log p_goal`` of poses ``[..., 7]`` -> ``[...]`` (float64).
+        contains: whether poses ``[..., 7]`` lie inside the goal volume -> bool ``[...]``.
+        boxes: ``(centers [B, 3], half_extents [B, 3])`` of the scene's solid boxes.
+        initial_mean: ``[7]`` mean pose of the initial belief.
+        position_std, yaw_std: the initial belief's planar spread (m, rad).
+        config: :class:`PlannerConfig`.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        pushes: PushGeometry,
+        goal_log_prob: Callable[[Tensor], Tensor],
+        contains: Callable[[Tensor], Tensor],
+        boxes: tuple[Tensor, Tensor],
+        initial_mean: Tensor,
+        position_std: float,
+        yaw_std: float,
+        config: PlannerConfig | None = None,
+    ) -> None:
+        self.model, self.pushes, self.config = model, pushes, config or PlannerConfig()
+        self.goal_log_prob, self.contains = goal_log_prob, contains
+        self.centers, self.half_extents = (b.to(pushes.dtype) for b in boxes)
+        self.initial_mean = initial_mean.to(pushes.dtype)
+        self.position_std, self.yaw_std = float(position_std), float(yaw_std)
+        self.low, self.high = pushes.bounds()
+
+    # -- prediction --------------------------------------------------------------------
+    def particles(self, n: int, generator: torch.Generator) -> Tensor:
+        """``n`` draws ``[n, 7]`` from the initial belief."""
+        return perturb_poses(
+            self.initial_mean, self.pushes.com, n, self.position_std, self.yaw_std, generator
+        )
+
+    def clip(self, theta: Tensor) -> Tensor:
+        """``theta [..., 5]`` clipped to the data's push ranges."""
+        return torch.maximum(torch.minimum(theta, self.high), self.low)
+
+    @torch.no_grad()
+    def chain(self, theta: Tensor, particles: Tensor, generator: torch.Generator) -> Chain:
+        """Push ``particles [P, 7]`` through plans ``theta [N, S, 5]`` (Sec. 8.5 chaining)."""
+        n, steps = theta.shape[:2]
+        geo, dt = self.pushes, self.pushes.dtype
+        pose = particles.to(dt).expand(n, *particles.shape)
+        anchor = self.initial_mean.expand(n, 1, 7)
+        zero = torch.zeros(n, dtype=dt)
+        out = Chain([pose], [], [], zero, zero.clone(), zero.clone())
+        for s in range(steps):
+            start, end, quat = geo.segment(anchor if s == 0 else pose, theta[:, s, None])
+            start, end = start.expand_as(pose[..., :3]), end.expand_as(pose[..., :3])
+            push = geo.object_frame(pose, start, end, quat.expand_as(pose[..., 3:]))
+            out.prepush += geo.prepush_penetration(push).mean(-1)
+            out.path += path_penetration(
+                start, end, geo.radius, self.centers, self.half_extents
+            ).mean(-1)
+            pose = self.model.sample(pose.float(), push.float(), generator).to(dt)
+            pose = torch.cat(
+                [pose[..., :3], pose[..., 3:] / pose[..., 3:].norm(dim=-1, keepdim=True)], -1
+            )
+            hull = geo.world_hull(pose)
+            out.collision += object_penetration(hull, self.centers, self.half_extents).mean(-1)
+            out.poses.append(pose)
+            out.starts.append(start)
+            out.ends.append(end)
+        return out
+
+    def score(self, chain: Chain) -> tuple[Tensor, Tensor, Tensor]:
+        """``(cost [N], cross_entropy [N], predicted_success [N])`` of a chain."""
+        c = self.config
+        final = chain.poses[-1]
+        cross_entropy = -self.goal_log_prob(final).mean(-1)
+        cost = (
+            cross_entropy
+            + c.prepush_weight * chain.prepush
+            + c.path_weight * chain.path
+            + c.object_weight * chain.collision
+        )
+        success = self.contains(final).to(final.dtype).mean(-1)
+        return cost, cross_entropy, success
+
+    # -- search ------------------------------------------------------------------------
+    def search(
+        self, steps: int, generator: torch.Generator, progress: Callable[[], None] | None = None
+    ) -> tuple[Tensor, list[float]]:
+        """CEM for an ``steps``-push plan; returns the best ``theta [S, 5]`` and its history."""
+        c = self.config
+        width = self.high - self.low
+        mean = ((self.low + self.high) / 2).expand(steps, 5).clone()
+        std = (c.init_std * width).expand(steps, 5).clone()
+        particles = self.particles(c.particles, generator)  # common to all candidates
+        best, best_cost, history = mean, math.inf, []
+        for _ in range(c.iterations):
+            samples = cem_sample(mean, std, c.samples, generator, self.clip)
+            cost, _, _ = self.score(self.chain(samples, particles, generator))
+            mean, std, elite = cem_refit(mean, std, samples, cost, c.elites)
+            std = torch.maximum(std, c.min_std * width)
+            if float(cost[elite[0]]) < best_cost:
+                best_cost, best = float(cost[elite[0]]), samples[elite[0]].clone()
+            history.append(best_cost)
+            if progress is not None:
+                progress()
+        return best, history
+
+    def solve(self, seed: int = 0, progress: Callable[[], None] | None = None) -> SkillPlan:
+        """Plans of 1..``max_steps`` pushes; the shortest good enough one (module docstring)."""
+        start = time.perf_counter()
+        generator = torch.Generator().manual_seed(int(seed))
+        tried: list[dict[str, Any]] = []
+        chosen: SkillPlan | None = None
+        for steps in range(1, self.config.max_steps + 1):
+            theta, history = self.search(steps, generator, progress)
+            check = self.particles(self.config.eval_particles, generator)
+            chain = self.chain(theta.unsqueeze(0), check, generator)
+            cost, ce, success = (float(v[0]) for v in self.score(chain))
+            plan = SkillPlan(theta, ce, success, cost, chain, seed=int(seed))
+            tried.append(
+                {
+                    "steps": steps,
+                    "cost": cost,
+                    "cross_entropy": ce,
+                    "predicted_success": success,
+                    "history": history,
+                }
+            )
+            if chosen is None or success > chosen.predicted_success:
+                chosen = plan
+            if success >= self.config.accept:
+                chosen = plan
+                break
+        assert chosen is not None
+        chosen.tried = tried
+        chosen.wall_time_s = time.perf_counter() - start
+        return chosen

@@ -1,0 +1,228 @@
+"""``skillplan solve`` end to end: scene -> goal mixture -> plan -> PyBullet executions.
+
+:func:`solve` loads a cabinet scene and a push model (refusing a model trained on
+another object), generates the goal mixture (App. E.1), plans with
+:class:`~skillplan.skills.planner.SkillPlanner` and optionally executes the plan
+``execute`` times (:func:`~skillplan.skills.execute.execute_plan`). It returns
+the report (the keys of ``skillplan solve --json``) and the pieces a recording
+or a figure needs (:class:`SolveResult`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from skillplan._paths import MODELS_DIR
+from skillplan.skills.bottle import BottleGeometry
+from skillplan.skills.cabinet import CabinetScene, load_scene
+from skillplan.skills.checkpoint import card_path, load_model
+from skillplan.skills.execute import Execution, execute_plan
+from skillplan.skills.goals import GoalSet, generate_goal
+from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner
+from skillplan.skills.pushes import PushGeometry
+from skillplan.skills.scene import SceneConfig
+
+__all__ = ["DEFAULT_MODEL", "Setup", "SolveResult", "check_model_object", "prepare", "solve"]
+
+DEFAULT_MODEL = MODELS_DIR / "push-mdn2.safetensors"
+
+
+@dataclass
+class SolveResult:
+    """Everything :func:`solve` produced."""
+
+    report: dict[str, Any]
+    scene: CabinetScene
+    geometry: BottleGeometry
+    goal: GoalSet
+    plan: SkillPlan
+    executions: list[Execution]
+    pushes: PushGeometry
+
+
+def check_model_object(checkpoint: Path, geometry: BottleGeometry) -> dict[str, Any]:
+    """Read the model card beside ``checkpoint`` and check it was trained on ``geometry``.
+
+    Raises:
+        ValueError: if the card is missing, unreadable, has no ``object`` entry, or
+            its object's mesh digest differs from the scene's object.
+    """
+    path = card_path(checkpoint)
+    try:
+        card = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"model card {path} cannot be read: {err}") from err
+    obj = card.get("object") if isinstance(card, dict) else None
+    if not isinstance(obj, dict) or "mesh_sha256" not in obj:
+        raise ValueError(f"model card {path} does not say which object the model was trained on")
+    if obj["mesh_sha256"] != geometry.digest:
+        raise ValueError(
+            f"model card {path} is for another object (mesh {obj['mesh_sha256'][:12]}, "
+            f"scene object {geometry.digest[:12]})"
+        )
+    return card
+
+
+def _box_tensors(scene: CabinetScene) -> tuple[Tensor, Tensor]:
+    boards = scene.boards()
+    centers = torch.tensor(np.stack([b.center for b in boards]), dtype=torch.float64)
+    halves = torch.tensor(np.stack([b.half_extents for b in boards]), dtype=torch.float64)
+    return centers, halves
+
+
+def _containment(scene: CabinetScene, pushes: PushGeometry) -> Callable[[Tensor], Tensor]:
+    room = scene.compartment()
+    lower = torch.as_tensor(room.lower, dtype=pushes.dtype)
+    upper = torch.as_tensor(room.upper, dtype=pushes.dtype)
+
+    def contains(poses: Tensor) -> Tensor:
+        hull = pushes.world_hull(poses.to(pushes.dtype))  # [..., V, 3]
+        return ((hull >= lower - 1e-9) & (hull <= upper + 1e-9)).all(-1).all(-1)
+
+    return contains
+
+
+@dataclass
+class Setup:
+    """A scene, its goal and a push model, ready to plan (:func:`prepare`)."""
+
+    scene: CabinetScene
+    geometry: BottleGeometry
+    model: Any
+    card: dict[str, Any]
+    model_path: Path
+    push_config: SceneConfig
+    pushes: PushGeometry
+    goal: GoalSet
+    contains: Callable[[Tensor], Tensor]
+    initial_mean: Tensor
+
+    def planner(self, config: PlannerConfig) -> SkillPlanner:
+        """A :class:`SkillPlanner` for this setup."""
+        return SkillPlanner(
+            self.model,
+            self.pushes,
+            self.goal.mixture.log_prob,
+            self.contains,
+            _box_tensors(self.scene),
+            self.initial_mean,
+            self.scene.position_std,
+            self.scene.yaw_std,
+            config,
+        )
+
+
+def prepare(scene: str | Path, model_path: str | Path = DEFAULT_MODEL) -> Setup:
+    """Load the scene and the model (checking they share the object) and build the goal.
+
+    Raises:
+        ValueError: unknown or invalid scene, unreadable or mismatched model.
+    """
+    geometry = BottleGeometry.build()
+    cabinet = load_scene(scene, geometry)
+    model_path = Path(model_path)
+    card = check_model_object(model_path, geometry)
+    model = load_model(model_path, kind="mdn")
+    push_config = SceneConfig()
+    pushes = PushGeometry(geometry, push_config.sampling, push_config.pusher_radius)
+    return Setup(
+        scene=cabinet,
+        geometry=geometry,
+        model=model,
+        card=card,
+        model_path=model_path,
+        push_config=push_config,
+        pushes=pushes,
+        goal=generate_goal(cabinet, geometry),
+        contains=_containment(cabinet, pushes),
+        initial_mean=torch.from_numpy(cabinet.initial_pose(geometry)),
+    )
+
+
+def solve(
+    scene: str | Path = "cabinet-tall",
+    model_path: str | Path = DEFAULT_MODEL,
+    config: PlannerConfig | None = None,
+    *,
+    execute: int = 0,
+    seed: int = 0,
+    progress: Callable[[str, int], Callable[[], None]] | None = None,
+) -> SolveResult:
+    """Plan pushes that put the scene's object in its cabinet; optionally execute them.
+
+    Args:
+        scene: a scene name under ``data/scenes`` or a TOML path.
+        model_path: a push model checkpoint with its card.
+        config: planner settings.
+        execute: PyBullet executions of the plan (0: none).
+        seed: seeds the planner (and, offset, the executions).
+        progress: ``progress(label, total)`` returns a callback ticked once per unit
+            of work (CEM iterations, then executions).
+
+    Raises:
+        ValueError: unknown or invalid scene, unreadable or mismatched model, bad settings.
+    """
+    start = time.perf_counter()
+    config = config or PlannerConfig()
+    if not isinstance(execute, int) or execute < 0:
+        raise ValueError(f"execute must be a non-negative integer, got {execute!r}")
+    setup = prepare(scene, model_path)
+    cabinet, goal = setup.scene, setup.goal
+    tick = progress("plan", config.iterations * config.max_steps) if progress else None
+    with torch.inference_mode():
+        plan = setup.planner(config).solve(seed, tick)
+    plan_time = time.perf_counter() - start
+    executions: list[Execution] = []
+    if execute > 0:
+        tick = progress("execute", execute) if progress else None
+        executions = execute_plan(
+            plan.theta,
+            setup.pushes,
+            setup.push_config,
+            [(b.center, b.half_extents) for b in cabinet.boards()],
+            setup.initial_mean,
+            cabinet.position_std,
+            cabinet.yaw_std,
+            setup.contains,
+            execute,
+            seed=seed + 1,
+            progress=tick,
+        )
+    report: dict[str, Any] = {
+        "scene": cabinet.name,
+        "scene_file": None if cabinet.source is None else str(cabinet.source),
+        "model": str(setup.model_path),
+        "model_val_nll": setup.card.get("val_nll"),
+        "seed": seed,
+        "steps": plan.steps(),
+        "num_steps": plan.num_steps,
+        "predicted_cross_entropy": plan.cross_entropy,
+        "predicted_success": plan.predicted_success,
+        "cost": plan.cost,
+        "tried": plan.tried,
+        "goal": {
+            "components": goal.mixture.num_components,
+            "poses": list(goal.pose_names),
+            "samples": len(goal.samples),
+        },
+        "planner": asdict(config),
+        "plan_time_s": plan_time,
+    }
+    if execute > 0:
+        report["executions"] = execute
+        report["executed_success_rate"] = float(np.mean([e.success for e in executions]))
+        report["executed_settled_rate"] = float(np.mean([e.settled for e in executions]))
+    report["wall_time_s"] = time.perf_counter() - start
+    if not math.isfinite(plan.cost):
+        raise RuntimeError(f"the planner found no finite-cost plan for {cabinet.name}")
+    return SolveResult(report, cabinet, setup.geometry, goal, plan, executions, setup.pushes)

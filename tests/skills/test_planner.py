@@ -1,0 +1,164 @@
+"""Skill planner: Monte Carlo chaining, the pre-push collision cost, CEM on a known answer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial import Delaunay
+
+from skillplan.skills.bottle import BottleGeometry
+from skillplan.skills.checkpoint import load_model
+from skillplan.skills.planner import PlannerConfig, SkillPlanner
+from skillplan.skills.pushes import PushGeometry
+from skillplan.skills.sampling import PushSampling, _place
+from skillplan.skills.solve import DEFAULT_MODEL
+
+NO_BOXES = (torch.zeros(0, 3, dtype=torch.float64), torch.zeros(0, 3, dtype=torch.float64))
+
+
+@pytest.fixture(scope="module")
+def geometry() -> BottleGeometry:
+    return BottleGeometry.build()
+
+
+@pytest.fixture(scope="module")
+def pushes(geometry) -> PushGeometry:
+    return PushGeometry(geometry, PushSampling(), 0.01)
+
+
+def mean_pose(geometry: BottleGeometry) -> torch.Tensor:
+    return torch.from_numpy(_place(geometry, 0, np.array([0.66, 0.0]), np.pi / 2))
+
+
+class Slide:
+    """Stub model: the object slides ``gain * travel`` along the push with Gaussian noise.
+
+    Its two-step outcome is known in closed form: for pushes along world +x the
+    x displacement is ``gain * (travel_1 + travel_2)`` with variance ``2 noise^2``.
+    """
+
+    def __init__(self, gain: float, noise: float) -> None:
+        self.gain, self.noise = gain, noise
+
+    def sample(self, initial, push, generator):
+        d = push[..., 7:10] - push[..., 0:3]  # object-frame push vector
+        from roma import unitquat_to_rotmat
+
+        world = (unitquat_to_rotmat(initial[..., 3:]) @ d.unsqueeze(-1)).squeeze(-1)
+        world[..., 2] = 0
+        eps = torch.randn(initial.shape[:-1], generator=generator, dtype=initial.dtype)
+        step = world / world.norm(dim=-1, keepdim=True)
+        length = self.gain * world.norm(dim=-1) + self.noise * eps
+        out = initial.clone()
+        out[..., :3] += step * length.unsqueeze(-1)
+        return out
+
+
+def planner(model, pushes, geometry, position_std=0.005, goal_x=0.9, **config) -> SkillPlanner:
+    target = torch.tensor([goal_x, 0.0], dtype=torch.float64)
+
+    def goal_log_prob(p):
+        return -0.5 * ((p[..., :2] - target) ** 2).sum(-1) / 0.02**2
+
+    def contains(p):
+        return (p[..., :2] - target).norm(dim=-1) < 0.03
+
+    return SkillPlanner(
+        model,
+        pushes,
+        goal_log_prob,
+        contains,
+        NO_BOXES,
+        mean_pose(geometry),
+        position_std,
+        0.02,
+        PlannerConfig(**config),
+    )
+
+
+def test_chain_matches_direct_two_step_sampling(geometry, pushes):
+    """chain() == sampling the shipped model by hand, step by step, with the same generator."""
+    model = load_model(DEFAULT_MODEL)
+    plan = planner(model, pushes, geometry)
+    theta = torch.tensor(
+        [[[0.1, 0.9, 0.0, 0.02, 0.1], [-0.2, 0.05, 0.3, 0.02, 0.2]]], dtype=torch.float64
+    )
+    particles = plan.particles(32, torch.Generator().manual_seed(1))
+    got = plan.chain(theta, particles, torch.Generator().manual_seed(7))
+    gen = torch.Generator().manual_seed(7)
+    x = particles
+    for s in range(2):
+        anchor = mean_pose(geometry) if s == 0 else x
+        start, end, quat = pushes.segment(anchor, theta[0, s])
+        start, end = start.expand(32, 3), end.expand(32, 3)
+        push = PushGeometry.object_frame(x, start, end, quat.expand(32, 4))
+        x = model.sample(x.float(), push.float(), gen).double()
+        x = torch.cat([x[:, :3], x[:, 3:] / x[:, 3:].norm(dim=-1, keepdim=True)], -1)
+        torch.testing.assert_close(got.poses[s + 1][0], x, rtol=0, atol=1e-12)
+
+
+def test_chain_two_steps_against_closed_form(geometry, pushes):
+    """Through a stub with a known outcome: mean and variance of the two-step displacement."""
+    gain, noise, n = 0.5, 0.01, 20000
+    plan = planner(Slide(gain, noise), pushes, geometry, position_std=1e-9)
+    theta = torch.tensor(
+        [[[0.0, 0.1, 0.0, 0.02, 0.1], [0.0, 0.1, 0.0, 0.02, 0.2]]], dtype=torch.float64
+    )
+    particles = plan.particles(n, torch.Generator().manual_seed(0))
+    chain = plan.chain(theta, particles, torch.Generator().manual_seed(1))
+    dx = (chain.poses[2][0, :, 0] - particles[:, 0]).numpy()
+    # each push's length (start to end) is clearance + travel
+    want_mean = gain * ((0.02 + 0.1) + (0.02 + 0.2))
+    want_var = 2 * noise**2
+    se = np.sqrt(want_var / n)
+    assert abs(dx.mean() - want_mean) < 5 * se
+    assert abs(dx.var() - want_var) < 5 * want_var * np.sqrt(2 / n)
+
+
+def test_prepush_cost_rejects_penetrating_starts(geometry, pushes):
+    """Under a wide belief a small clearance puts the pre-push pose inside some particles."""
+
+    class Still:
+        def sample(self, initial, push, generator):
+            return initial.clone()
+
+    plan = planner(Still(), pushes, geometry, position_std=0.02, prepush_weight=1000.0)
+    particles = plan.particles(256, torch.Generator().manual_seed(0))
+    theta = torch.tensor(
+        [[[0.0, 0.1, 0.0, 0.01, 0.1]], [[0.0, 0.1, 0.0, 0.03, 0.1]]], dtype=torch.float64
+    )
+    chain = plan.chain(theta, particles, torch.Generator().manual_seed(0))
+    cost, ce, _ = plan.score(chain)
+    assert float(chain.prepush[0]) > 0.0 and float(chain.prepush[0]) > float(chain.prepush[1])
+    torch.testing.assert_close(ce[0], ce[1])  # nothing moves: the goal term is equal
+    torch.testing.assert_close(cost - ce, 1000.0 * chain.prepush)
+    # the penetration is real: the common start point lies inside some particles' hulls
+    start = chain.starts[0][0, 0].numpy()
+    hulls = pushes.world_hull(particles).numpy()  # [P, V, 3]
+    inside = [Delaunay(h).find_simplex(start) >= 0 for h in hulls]
+    assert any(inside) and not all(inside)
+
+
+def test_cem_finds_the_push_length_of_a_known_goal(geometry, pushes):
+    """With the stub, a goal ``d`` ahead needs a push of length ``d / gain`` along +x."""
+    high = pushes.bounds()[1]
+    d = 0.6 * 0.5 * float(high[3] + high[4])  # 60 % of the stub's longest slide
+    plan = planner(
+        Slide(0.5, 0.002),
+        pushes,
+        geometry,
+        position_std=1e-9,
+        goal_x=0.66 + d,
+        max_steps=1,
+        samples=128,
+        elites=12,
+        iterations=8,
+        particles=16,
+        eval_particles=64,
+    )
+    result = plan.solve(seed=0)
+    yaw, _, _, clearance, travel = result.theta[0].tolist()
+    assert abs(yaw) < 0.15
+    assert 0.5 * (clearance + travel) * np.cos(yaw) == pytest.approx(d, abs=0.01)
+    assert result.predicted_success > 0.9 and result.num_steps == 1
