@@ -238,19 +238,23 @@ def information_loss(
 # --- closed forms -------------------------------------------------------------
 
 
-def _solve_lower(L: Tensor, rhs: Tensor) -> Tensor:
-    """``L^-1 rhs`` for lower-triangular ``L [..., n, n]`` and ``rhs [..., n, k]``.
+def _solve_rows(L: Tensor, rows: Tensor) -> Tensor:
+    """``rows L^-T`` (each row ``r`` becomes ``(L^-1 r)^T``) for lower-triangular
+    ``L [..., n, n]`` and ``rows [..., k, n]``.
 
-    An unbatched ``L`` (one goal, many beliefs) is solved once against all
-    right-hand sides side by side, instead of being broadcast into one small
-    solve per batch element.
+    An unbatched ``L`` (one goal, many beliefs) is solved once against all rows
+    stacked, instead of being broadcast into one small solve per batch element.
     """
     if L.dim() > 2:
-        return torch.linalg.solve_triangular(L, rhs, upper=False)
-    n, k = L.shape[-1], rhs.shape[-1]
-    columns = rhs.movedim(-2, 0).reshape(n, -1)  # [n, batch * k]
-    out = torch.linalg.solve_triangular(L, columns, upper=False)
-    return out.reshape(n, *rhs.shape[:-2], k).movedim(0, -2)
+        return torch.linalg.solve_triangular(L.mT, rows, upper=True, left=False)
+    flat = rows.reshape(-1, rows.shape[-1])
+    return torch.linalg.solve_triangular(L.mT, flat, upper=True, left=False).view(rows.shape)
+
+
+def _compact(x: Tensor, event_dims: int) -> Tensor:
+    """``x`` with every expanded (stride-0) batch dimension cut to size 1, so work on
+    identical entries is done once; broadcasting restores the shape."""
+    return x[tuple(slice(0, 1) if s == 0 else slice(None) for s in x.stride()[:-event_dims])]
 
 
 @register_cross_entropy(Distribution, Gaussian)
@@ -271,9 +275,9 @@ def _ce_moments_gaussian(a: Distribution, b: Gaussian) -> Tensor | Any:
     if mean_a.shape[-1] != n:
         raise ValueError(f"event sizes differ: {mean_a.shape[-1]} vs {n}")
     L = b._unbroadcasted_scale_tril  # broadcasts in the solves; never expanded
-    maha = _solve_lower(L, (mean_a - b.loc).unsqueeze(-1))
-    if isinstance(a, Gaussian):  # tr(S^-1 A A^T) = ||L^-1 A||_F^2 from a's Cholesky factor A
-        root = _solve_lower(L, a._unbroadcasted_scale_tril)
+    maha = _solve_rows(L, (mean_a - b.loc).unsqueeze(-2))
+    if isinstance(a, Gaussian):  # tr(S^-1 A A^T) = ||L^-1 A||_F^2 = ||A^T L^-T||_F^2
+        root = _solve_rows(L, _compact(a._unbroadcasted_scale_tril, 2).mT)
         trace = root.pow(2).sum((-2, -1))
     else:  # tr(L^-T L^-1 C) without a square root of C (C may be singular: Dirac)
         assert cov_a is not None
@@ -285,4 +289,6 @@ def _ce_moments_gaussian(a: Distribution, b: Gaussian) -> Tensor | Any:
         )
     half_log_det = L.diagonal(dim1=-2, dim2=-1).log().sum(-1)
     value = 0.5 * (n * math.log(2 * math.pi) + trace + maha.pow(2).sum((-2, -1))) + half_log_det
-    return value.expand(torch.broadcast_shapes(a.batch_shape, b.batch_shape))
+    shape_a, shape_b = a.batch_shape, b.batch_shape
+    same = shape_a == shape_b or not shape_b  # the common cases skip the Python broadcast
+    return value.expand(shape_a if same else torch.broadcast_shapes(shape_a, shape_b))

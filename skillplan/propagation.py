@@ -19,7 +19,6 @@ from torch.distributions import Distribution, constraints
 from skillplan._types import Shape
 from skillplan._validation import check_event_vector, check_finite
 from skillplan.distributions import Gaussian
-from skillplan.distributions.gaussian import sigma_points
 from skillplan.losses import register_cross_entropy
 
 
@@ -220,7 +219,12 @@ def robust_cholesky(cov: Tensor) -> Tensor:
 
 class Propagator(Protocol):
     """Maps a Gaussian belief, given as ``(mean [..., n], scale_tril [..., n, n])``,
-    through one step of the dynamics; ``points`` are the states constraints see."""
+    through one step of the dynamics; ``points`` are the states constraints see.
+
+    A propagator may also offer ``rollout_moments(mean, scale_tril, actions,
+    dynamics) -> (means [..., T + 1, n], scale_trils [..., T + 1, n, n])`` for a whole
+    action sequence at once; :func:`rollout` uses it when present.
+    """
 
     def points(self, mean: Tensor, scale_tril: Tensor) -> tuple[Tensor, Tensor]: ...
 
@@ -253,20 +257,44 @@ class UnscentedTransform:
             raise ValueError(f"beta must be positive, got {beta}")
         self.beta = float(beta)
 
+    def weights(self, n: int, like: Tensor) -> Tensor:
+        """Sigma-point weights ``[2n + 1]`` in ``like``'s dtype and device."""
+        w = like.new_full((2 * n + 1,), 0.5 / self.beta**2)
+        w[0] = 1.0 - n / self.beta**2
+        return w
+
     def points(self, mean: Tensor, scale_tril: Tensor) -> tuple[Tensor, Tensor]:
         """Sigma points ``[..., 2n + 1, n]`` and weights ``[2n + 1]``."""
-        return sigma_points(mean, scale_tril, self.beta)
+        n = mean.shape[-1]
+        batch = mean.shape[:-1]
+        if batch != scale_tril.shape[:-2]:
+            batch = torch.broadcast_shapes(batch, scale_tril.shape[:-2])
+        if torch.is_grad_enabled():
+            centre, columns = mean.unsqueeze(-2), scale_tril.mT  # row i of columns = L[:, i]
+            plus = torch.add(centre, columns, alpha=self.beta)
+            minus = torch.sub(centre, columns, alpha=self.beta)
+            points = torch.cat([centre.expand(*batch, 1, n), plus, minus], -2)
+        else:  # the same values, written into one buffer instead of concatenated
+            points = self._write_points(mean, scale_tril, mean.new_empty(*batch, 2 * n + 1, n))
+        return points, self.weights(n, mean)
+
+    def _write_points(self, mean: Tensor, scale_tril: Tensor, out: Tensor) -> Tensor:
+        """Sigma points into ``out [..., 2n + 1, n]`` (no autograd)."""
+        n = mean.shape[-1]
+        centre, columns = mean.unsqueeze(-2), scale_tril.mT
+        out[..., 0, :] = mean
+        torch.add(centre, columns, alpha=self.beta, out=out[..., 1 : n + 1, :])
+        torch.sub(centre, columns, alpha=self.beta, out=out[..., n + 1 :, :])
+        return out
 
     def sigma_points(self, belief: Gaussian) -> tuple[Tensor, Tensor]:
         """Sigma points of a :class:`Gaussian` belief (see :meth:`points`)."""
         return self.points(belief.loc, belief._unbroadcasted_scale_tril)
 
     def transform(self, points: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
-        """Mean ``[..., d]`` and covariance ``[..., d, d]`` of moved ``points [..., P, d]``."""
-        mean = (weights.unsqueeze(-1) * points).sum(-2)
-        d = points[..., 1:, :] - points[..., :1, :]
-        cov = weights[1] * (d.mT @ d)  # every point but the centre has weight 1 / (2 beta^2)
-        return mean, cov
+        """Mean ``[..., d]`` and covariance ``[..., d, d]`` of moved ``points [..., P, d]``
+        (weights as :meth:`weights`: they sum to one, equal off the centre)."""
+        return _centred_moments(points, float(weights[1]), None)
 
     def propagate(
         self,
@@ -277,18 +305,75 @@ class UnscentedTransform:
         points: tuple[Tensor, Tensor] | None = None,
     ) -> tuple[Tensor, Tensor]:
         """One step for ``(mean [..., n], scale_tril [..., n, n])`` under ``action [..., m]``."""
-        sigma, weights = points or self.points(mean, scale_tril)
+        sigma = self.points(mean, scale_tril)[0] if points is None else points[0]
         moved = dynamics(sigma, action.unsqueeze(-2))  # [..., P, n]
-        new_mean, cov = self.transform(moved, weights)
         noise = dynamics.process_noise(mean, action)
-        if noise is not None:
-            cov = cov + noise
+        new_mean, cov = _centred_moments(moved, 0.5 / self.beta**2, noise)
         return new_mean, robust_cholesky(cov)
+
+    def rollout_moments(
+        self, mean: Tensor, scale_tril: Tensor, actions: Tensor, dynamics: Dynamics
+    ) -> tuple[Tensor, Tensor]:
+        """Beliefs after every action of ``actions [..., T, m]``: means ``[..., T + 1, n]``
+        and factors ``[..., T + 1, n, n]`` (``mean``, ``scale_tril`` batched like ``actions``).
+
+        Without autograd, each step writes into buffers allocated once (step-major; the
+        factors laid out as LAPACK writes them) and the Cholesky errors are checked once
+        at the end; if any step needed jitter, the rollout reruns step by step with
+        :func:`robust_cholesky`.
+        """
+        if torch.is_grad_enabled():
+            return _stepwise(self, mean, scale_tril, actions, dynamics)
+        T, n, batch = actions.shape[-2], mean.shape[-1], mean.shape[:-1]
+        means = mean.new_empty(T + 1, *batch, n)
+        trils = mean.new_empty(T + 1, *batch, n, n).mT  # trils[t]: batched column-major
+        info = torch.empty(T, *batch, dtype=torch.int32, device=mean.device)
+        sigma = mean.new_empty(*batch, 2 * n + 1, n)
+        gram_in = mean.new_ones(*batch, 2 * n, n + 1)
+        w = 0.5 / self.beta**2
+        means[0], trils[0] = mean, scale_tril
+        for t, action in enumerate(actions.unbind(-2)):
+            self._write_points(means[t], trils[t], sigma)
+            moved = dynamics(sigma, action.unsqueeze(-2))
+            noise = dynamics.process_noise(means[t], action)
+            _, cov = _centred_moments(moved, w, noise, gram_in, means[t + 1])
+            torch.linalg.cholesky_ex(cov, out=(trils[t + 1], info[t]))
+        if bool(info.any()):
+            return _stepwise(self, mean, scale_tril, actions, dynamics)
+        return means.movedim(0, -2), trils.movedim(0, -3)
 
     def step(self, belief: Gaussian, action: Tensor, dynamics: Dynamics) -> GaussianBelief:
         """Propagate a :class:`Gaussian` belief one step."""
         mean, tril = self.propagate(belief.loc, belief._unbroadcasted_scale_tril, action, dynamics)
         return GaussianBelief(mean, tril, validate_args=False)
+
+
+def _centred_moments(
+    moved: Tensor,
+    w: float,
+    noise: Tensor | None,
+    gram_in: Tensor | None = None,
+    mean_out: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Unscented moments of moved points ``y [..., 2n + 1, k]`` whose off-centre weights
+    are ``w`` (all summing to one): mean ``y_0 + w sum_i d_i`` and covariance
+    ``w sum_i d_i d_i^T + noise`` with ``d_i = y_i - y_0``.
+
+    ``[d | 1]^T [d | 1]`` gives both sums in one batched GEMM. ``gram_in`` is an
+    optional ``[..., 2n, k + 1]`` buffer whose last column holds ones (no autograd);
+    ``mean_out`` receives the mean.
+    """
+    k = moved.shape[-1]
+    if gram_in is None:
+        d = moved[..., 1:, :] - moved[..., :1, :]
+        gram_in = torch.cat([d, torch.ones_like(d[..., :1])], -1)
+    else:
+        torch.sub(moved[..., 1:, :], moved[..., :1, :], out=gram_in[..., :k])
+    gram = gram_in.mT @ gram_in  # [..., k + 1, k + 1]
+    mean = torch.add(moved[..., 0, :], gram[..., :k, k], alpha=w, out=mean_out)
+    scatter = gram[..., :k, :k]
+    cov = scatter * w if noise is None else torch.add(noise, scatter, alpha=w)
+    return mean, cov
 
 
 class MeanOnly:
@@ -312,6 +397,29 @@ class MeanOnly:
         new_mean = dynamics(mean, action)
         return new_mean, scale_tril.expand(*new_mean.shape, new_mean.shape[-1])
 
+    def rollout_moments(
+        self, mean: Tensor, scale_tril: Tensor, actions: Tensor, dynamics: Dynamics
+    ) -> tuple[Tensor, Tensor]:
+        """Means ``[..., T + 1, n]`` (stored step-major) and the fixed factor, broadcast
+        to ``[..., T + 1, n, n]`` without copies."""
+        steps = [mean]
+        for action in actions.unbind(-2):
+            steps.append(dynamics(steps[-1], action))
+        means = torch.stack(steps).movedim(0, -2)
+        return means, scale_tril.unsqueeze(-3).expand(*means.shape, means.shape[-1])
+
+
+def _stepwise(
+    propagator: Propagator, mean: Tensor, scale_tril: Tensor, actions: Tensor, dynamics: Dynamics
+) -> tuple[Tensor, Tensor]:
+    """Step-by-step rollout with ``propagator.propagate`` (autograd-safe)."""
+    means, trils = [mean], [scale_tril]
+    for action in actions.unbind(-2):
+        mean, scale_tril = propagator.propagate(mean, scale_tril, action, dynamics)
+        means.append(mean)
+        trils.append(scale_tril)
+    return torch.stack(means, -2), torch.stack(trils, -3)
+
 
 def rollout(
     belief0: Gaussian,
@@ -324,7 +432,8 @@ def rollout(
     Returns:
         :class:`BeliefTrajectory` with ``T + 1`` beliefs (initial included).
     """
-    check_finite("actions", actions)
+    if not torch.is_tensor(actions) or not bool(actions.sum().isfinite()):
+        check_finite("actions", actions)  # one reduction above; this names the problem
     if actions.dim() < 2:
         raise ValueError(f"actions must be [..., T, m], got {tuple(actions.shape)}")
     propagator = propagator or UnscentedTransform()
@@ -332,12 +441,12 @@ def rollout(
     n = belief0.event_shape[0]
     mean = belief0.loc.expand(*batch, n)
     tril = belief0._unbroadcasted_scale_tril.expand(*batch, n, n)
-    means, trils = [mean], [tril]
-    for t in range(actions.shape[-2]):
-        mean, tril = propagator.propagate(mean, tril, actions[..., t, :], dynamics)
-        means.append(mean)
-        trils.append(tril)
-    return BeliefTrajectory(torch.stack(means, -2), torch.stack(trils, -3), propagator)
+    moments = getattr(propagator, "rollout_moments", None)
+    if moments is not None:
+        means, trils = moments(mean, tril, actions, dynamics)
+    else:
+        means, trils = _stepwise(propagator, mean, tril, actions, dynamics)
+    return BeliefTrajectory(means, trils, propagator)
 
 
 def sample_rollouts(

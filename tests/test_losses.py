@@ -126,6 +126,18 @@ def test_batched_beliefs_broadcast_against_one_goal():
     torch.testing.assert_close(batched, single)
 
 
+def test_gaussian_goal_against_beliefs_sharing_one_factor():
+    """An expanded belief factor (mean-only rollouts) is solved once; the values match
+    the beliefs taken one at a time and torch's KL plus entropy."""
+    means, goal = torch.randn(5, 3, dtype=D), Gaussian(torch.ones(3, dtype=D), spd(3, 7))
+    shared = Gaussian(means, scale_tril=torch.linalg.cholesky(spd(3, 8)).expand(5, 3, 3))
+    batched = cross_entropy(shared, goal, "I")
+    for b in range(5):
+        q = Gaussian(means[b], spd(3, 8))
+        reference = torch.distributions.kl_divergence(q, goal) + q.entropy()
+        torch.testing.assert_close(batched[b], reference)
+
+
 def test_gmm_entropy_fallback_close_to_monte_carlo():
     goal = GOALS_M["gmm"]
     mc, se = mc_cross_entropy(goal, goal)

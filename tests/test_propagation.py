@@ -139,6 +139,67 @@ def test_batched_rollout_equals_one_sequence_at_a_time():
     assert batched.sigma_points.shape == (6, 9, 5, 2)
 
 
+class Hold(Dynamics):
+    """``x' = x`` returned as the very tensor it was given (aliases the sigma points)."""
+
+    state_dim, action_dim = 2, 2
+
+    def __init__(self, noise: torch.Tensor) -> None:
+        self.noise = noise
+
+    def __call__(self, x, u):
+        return x
+
+    def process_noise(self, x, u):
+        return self.noise
+
+
+def test_rollout_of_held_state_adds_the_noise_each_step():
+    """Closed form S_t = S_0 + t R, even when the dynamics hand back their input tensor."""
+    S0, R = spd(2, 8, 0.1), spd(2, 9, 0.01)
+    belief = GaussianBelief.from_covariance(torch.tensor([0.5, -1.0], dtype=D), S0)
+    with torch.no_grad():
+        traj = rollout(belief, torch.zeros(3, 5, 2, dtype=D), Hold(R), UnscentedTransform(1.5))
+    for t in range(6):
+        torch.testing.assert_close(traj.means[:, t], belief.mean.expand(3, 2))
+        torch.testing.assert_close(traj.covariances[:, t], (S0 + t * R).expand(3, 2, 2))
+
+
+@pytest.mark.parametrize("beta", [0.5, 2.0])
+@pytest.mark.parametrize("batch", [(), (4,), (2, 3)])
+def test_buffered_rollout_matches_the_stepwise_autograd_path(beta, batch):
+    """Without autograd the rollout writes into buffers; with it, it steps through
+    ``propagate``: both give the same beliefs and sigma points."""
+    ut, dyn = UnscentedTransform(beta), StateNoise(torch.eye(2, dtype=D), torch.eye(2, dtype=D))
+    belief = GaussianBelief.from_covariance(torch.tensor([1.0, 0.2], dtype=D), spd(2, 5, 0.01))
+    actions = 0.1 * torch.randn(*batch, 7, 2, dtype=D, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        fast = rollout(belief, actions, dyn, ut)
+    slow = rollout(belief, actions.clone().requires_grad_(), dyn, ut)
+    mean, tril = belief.loc.expand(*batch, 2), belief.scale_tril.expand(*batch, 2, 2)
+    for t in range(7):  # one step at a time through the public single-step API
+        mean, tril = ut.propagate(mean, tril, actions[..., t, :], dyn)
+        torch.testing.assert_close(fast.means[..., t + 1, :], mean, rtol=1e-12, atol=1e-14)
+        torch.testing.assert_close(fast.scale_trils[..., t + 1, :, :], tril, rtol=1e-12, atol=1e-14)
+    for name in ("means", "scale_trils", "sigma_points"):
+        expected = getattr(slow, name).detach()
+        torch.testing.assert_close(getattr(fast, name), expected, rtol=1e-12, atol=1e-14)
+
+
+def test_buffered_rollout_falls_back_to_jitter_on_a_singular_covariance():
+    """Noise-free dynamics that drop a state dimension make the covariance singular:
+    the buffered path notices after the last step and reruns with jitter."""
+    dyn = LinearDynamics(torch.diag(torch.tensor([1.0, 0.0], dtype=D)), torch.eye(2, dtype=D))
+    belief = GaussianBelief.from_covariance(torch.zeros(2, dtype=D), 0.1 * torch.eye(2, dtype=D))
+    actions = torch.randn(3, 4, 2, dtype=D, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        fast = rollout(belief, actions, dyn)
+    slow = rollout(belief, actions.clone().requires_grad_(), dyn)
+    torch.testing.assert_close(fast.scale_trils, slow.scale_trils.detach())
+    variance = fast.covariances[:, 1:, 1, 1]
+    assert bool((variance > 0).all()) and bool((variance < 1e-8).all())  # jitter only
+
+
 def test_mean_only_propagates_noise_free_mean():
     dyn = Polar()
     belief = GaussianBelief.from_covariance(torch.tensor([1.0, 0.2], dtype=D), spd(2, 5, 0.01))

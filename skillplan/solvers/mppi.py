@@ -58,7 +58,7 @@ class MPPI(Solver):
     def update(self, mean: Tensor, noise: Tensor, scores: Tensor) -> Tensor:
         """One path-integral step: ``mean [T, m]``, ``noise [K, T, m]``, ``scores [K]``."""
         weights = torch.softmax(-(scores - scores.min()) / self.temperature, 0)
-        return mean + torch.einsum("k,ktm->tm", weights, noise)
+        return mean + (weights @ noise.flatten(1)).view(mean.shape)
 
     def _solve(self, problem: Problem, init: Tensor, generator: torch.Generator) -> SolverResult:
         mean = init.clone()
