@@ -23,7 +23,8 @@ from skillplan.skills.models import (
 
 __all__ = ["CHECKPOINT_FORMAT", "card_path", "load_model", "save_model"]
 
-CHECKPOINT_FORMAT = "skillplan-push-model/1"
+CHECKPOINT_FORMAT = "skillplan-push-model/2"
+"""Version 2: SE(2)-invariant features with the contact clearance (hull planes stored)."""
 
 
 def card_path(checkpoint: str | Path) -> Path:
@@ -73,10 +74,13 @@ def load_model(path: str | Path, kind: str | None = None) -> MixtureDensityNetwo
         raise ValueError(f"{path} has an unreadable architecture: {err}") from err
     if kind is not None and spec.kind != kind:
         raise ValueError(f"{path} holds a {spec.kind} model (architecture {spec}), not {kind}")
-    model = build_model(spec)
+    planes = tensors.get("hull_planes")
+    if planes is None:
+        raise ValueError(f"{path} does not match its architecture {spec}: no hull_planes tensor")
     try:
+        model = build_model(spec, planes)
         model.load_state_dict(tensors, strict=True)
-    except RuntimeError as err:
+    except (RuntimeError, ValueError) as err:
         first = str(err).splitlines()[1].strip() if "\n" in str(err) else str(err)
         raise ValueError(f"{path} does not match its architecture {spec}: {first}") from err
     return model.eval()

@@ -12,28 +12,39 @@ with ReLU); they differ in the output:
 - :class:`PointRegressor` (``kind="regressor"``): a point estimate, trained with
   position L2 plus rotation geodesic error (eq. L_reg).
 
-Input features (27): initial position, 6D of the initial rotation, push start
-position, 6D of its orientation, push end position, 6D of its orientation (the
-14 push numbers carry quaternions, whose sign is arbitrary, so they are mapped
-to 6D too), standardised with train-set statistics stored in the checkpoint.
-The pose change is expressed in the initial object frame (:func:`se3.pose_delta`).
+Input features (23, :mod:`skillplan.skills.features`): the initial pose only
+through its height and the gravity direction in the object frame (the outcome of
+a push on the flat counter cannot depend on the object's planar position or
+world yaw), the push start and end poses in the object frame, and the push
+segment's clearance from the object's hull (negative where the pusher touches
+it), standardised with train-set statistics stored in the checkpoint together
+with the hull planes. The pose change is expressed in the initial object frame
+(:func:`se3.pose_delta`).
 
 Checkpoints: :mod:`skillplan.skills.checkpoint` (safetensors, never unpickled).
 """
 
 from __future__ import annotations
 
-import itertools
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import roma
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from skillplan._validation import check_choice, check_event_vector, check_positive_int
+from skillplan._validation import check_event_vector
 from skillplan.skills import se3
+from skillplan.skills.model_base import (
+    IDENTITY_6D,
+    MODEL_KINDS,
+    ModelSpec,
+    SkillEffectModel,
+    default_planes,
+    flatten_batch,
+    mirror_signs,
+    weighted_mean,
+)
 
 __all__ = [
     "MODEL_KINDS",
@@ -43,120 +54,8 @@ __all__ = [
     "PointRegressor",
     "SkillEffectModel",
     "build_model",
+    "default_planes",
 ]
-
-MODEL_KINDS = ("mdn", "regressor")
-NUM_FEATURES = 27
-_IDENTITY_6D = (1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
-
-
-@dataclass(frozen=True)
-class ModelSpec:
-    """Architecture of a skill-effect model (stored in every checkpoint).
-
-    Attributes:
-        kind: ``"mdn"`` or ``"regressor"``.
-        components: mixture components ``K`` (1 for the regressor).
-        hidden: hidden layer widths (App. E.3: two of 256, ReLU).
-        min_translation_std: floor (m) on each component's translation scale.
-        min_rotation_std: floor (rad) on each component's rotation scale. The
-            no-op rows (App. E.4) are exact, so without floors the NLL would be
-            unbounded below; the floors are the resolution of the density.
-    """
-
-    kind: str = "mdn"
-    components: int = 2
-    hidden: tuple[int, ...] = (256, 256)
-    min_translation_std: float = 1e-3
-    min_rotation_std: float = 1e-2
-
-    def __post_init__(self) -> None:
-        check_choice("model", self.kind, MODEL_KINDS)
-        check_positive_int("components", self.components)
-        if self.kind == "regressor" and self.components != 1:
-            raise ValueError("a regressor has no components; use --components 1 or --model mdn")
-        if not self.hidden or any(
-            isinstance(h, bool) or not isinstance(h, int) or h <= 0 for h in self.hidden
-        ):
-            raise ValueError(f"hidden must be positive layer widths, got {self.hidden!r}")
-        if min(self.min_translation_std, self.min_rotation_std) <= 0:
-            raise ValueError("min_translation_std and min_rotation_std must be positive")
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> ModelSpec:
-        """Inverse of ``dataclasses.asdict`` (lists back to tuples)."""
-        try:
-            fields: dict[str, Any] = {
-                k: tuple(v) if isinstance(v, list) else v for k, v in data.items()
-            }
-            return cls(**fields)
-        except TypeError as err:
-            raise ValueError(f"not a model architecture: {err}") from err
-
-
-def _mlp(sizes: list[int]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(itertools.pairwise(sizes)):
-        layers.append(nn.Linear(a, b))
-        if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
-
-
-def _mean(values: Tensor, weight: Tensor | None) -> Tensor:
-    if weight is None:
-        return values.mean()
-    return (values * weight).sum() / weight.sum()
-
-
-def _flatten(initial: Tensor, push: Tensor) -> tuple[Tensor, Tensor, tuple[int, ...]]:
-    check_event_vector("initial_pose", initial, 7)
-    check_event_vector("push", push, 14)
-    batch = torch.broadcast_shapes(initial.shape[:-1], push.shape[:-1])
-    return initial.expand(*batch, 7).reshape(-1, 7), push.expand(*batch, 14).reshape(-1, 14), batch
-
-
-class SkillEffectModel(nn.Module):
-    """Shared body: feature map, input standardisation and the MLP.
-
-    Buffers (saved in the checkpoint): ``input_mean``/``input_std`` ``[27]`` and
-    ``delta_scale`` ``[3]`` (train-set std of the object-frame translation change),
-    set by :meth:`fit_normalization`.
-    """
-
-    input_mean: Tensor
-    input_std: Tensor
-    delta_scale: Tensor
-
-    def __init__(self, spec: ModelSpec, out_features: int) -> None:
-        super().__init__()
-        self.spec = spec
-        self.net = _mlp([NUM_FEATURES, *spec.hidden, out_features])
-        self.register_buffer("input_mean", torch.zeros(NUM_FEATURES))
-        self.register_buffer("input_std", torch.ones(NUM_FEATURES))
-        self.register_buffer("delta_scale", torch.ones(3))
-
-    @staticmethod
-    def features(initial: Tensor, push: Tensor) -> Tensor:
-        """Raw input features ``[..., 27]`` from poses ``[..., 7]`` and pushes ``[..., 14]``."""
-        parts = []
-        for pose in (initial, push[..., :7], push[..., 7:]):
-            pos, rot = se3.pose_to_matrix(pose)
-            parts += [pos, se3.to_6d(rot)]
-        return torch.cat(parts, dim=-1)
-
-    @torch.no_grad()
-    def fit_normalization(self, initial: Tensor, push: Tensor, final: Tensor) -> None:
-        """Set input and output scales from training data ``[N, 7]``, ``[N, 14]``, ``[N, 7]``."""
-        x = self.features(initial, push)
-        self.input_mean.copy_(x.mean(0))
-        self.input_std.copy_(x.std(0).clamp_min(1e-3))
-        dp, _ = se3.pose_delta(initial, final)
-        self.delta_scale.copy_(dp.std(0).clamp_min(self.spec.min_translation_std))
-
-    def _body(self, initial: Tensor, push: Tensor) -> Tensor:
-        x = self.features(initial.to(self.input_mean.dtype), push.to(self.input_mean.dtype))
-        return self.net((x - self.input_mean) / self.input_std)
 
 
 class MixtureOutput(NamedTuple):
@@ -210,19 +109,19 @@ class MixtureDensityNetwork(SkillEffectModel):
 
     _PER_COMPONENT = 1 + 3 + 6 + 21
 
-    def __init__(self, spec: ModelSpec) -> None:
+    def __init__(self, spec: ModelSpec, planes: Tensor | None = None) -> None:
         if spec.kind != "mdn":
             raise ValueError(f"MixtureDensityNetwork needs kind 'mdn', got {spec.kind!r}")
-        super().__init__(spec, spec.components * self._PER_COMPONENT + 1)
+        super().__init__(spec, spec.components * self._PER_COMPONENT + 1, planes)
         rows, cols = torch.tril_indices(6, 6, -1)
         self._rows, self._cols = rows, cols
 
     def forward(self, initial: Tensor, push: Tensor) -> MixtureOutput:
         """Mixture parameters for initial poses ``[N, 7]`` and pushes ``[N, 14]``."""
-        body = self._body(initial, push)
+        body, s = self._body(initial, push)
         out = body[..., :-1].unflatten(-1, (self.spec.components, -1))
         logits, loc, r6, diag, off = out.split([1, 3, 6, 6, 15], dim=-1)
-        identity = torch.tensor(_IDENTITY_6D, dtype=out.dtype, device=out.device)
+        identity = torch.tensor(IDENTITY_6D, dtype=out.dtype, device=out.device)
         scale = torch.cat([self.delta_scale, torch.ones_like(self.delta_scale)])  # [6]
         floor = torch.tensor(
             [self.spec.min_translation_std] * 3 + [self.spec.min_rotation_std] * 3,
@@ -232,17 +131,23 @@ class MixtureDensityNetwork(SkillEffectModel):
         tril = torch.zeros(*out.shape[:-1], 6, 6, dtype=out.dtype, device=out.device)
         tril[..., self._rows, self._cols] = off
         tril = tril + torch.diag_embed(F.softplus(diag) + floor / scale)
-        return MixtureOutput(
+        t = torch.cat([s, s[..., 1:2] * s], -1).unsqueeze(-2)  # [N, 1, 6]: [s, det(S) s]
+        s = s.unsqueeze(-2)  # [N, 1, 3]
+        return MixtureOutput(  # mirrored back where the input was mirrored
             logits=logits.squeeze(-1),
-            loc=loc * self.delta_scale,
-            rot=se3.from_6d(r6 + identity),
-            scale_tril=scale.unsqueeze(-1) * tril,  # diag(scale) L: physical units
+            loc=s * loc * self.delta_scale,
+            rot=s.unsqueeze(-1) * se3.from_6d(r6 + identity) * s.unsqueeze(-2),
+            scale_tril=t.unsqueeze(-1) * (scale.unsqueeze(-1) * tril) * t.unsqueeze(-2),
             move_logit=body[..., -1],
         )
 
     @torch.no_grad()
     def seed_components(
-        self, initial: Tensor, final: Tensor, generator: torch.Generator | None = None
+        self,
+        initial: Tensor,
+        push: Tensor,
+        final: Tensor,
+        generator: torch.Generator | None = None,
     ) -> None:
         """Spread the initial component means over the training outcomes (k-means++ seeding).
 
@@ -253,11 +158,17 @@ class MixtureDensityNetwork(SkillEffectModel):
         components start at the identity, and one broad component ends up covering
         the upright and the toppled outcomes alike (the unimodal failure of App. E.3).
 
+        The outcomes are taken in the canonical half of the mirror symmetry, where
+        the network's outputs live.
+
         Args:
             initial, final: ``[N, 7]`` training poses.
+            push: ``[N, 14]`` their pushes.
             generator: for the draws.
         """
         dp, dr = se3.pose_delta(initial, final)
+        s = mirror_signs(self.features(initial, push)[1], dp.dtype)
+        dp, dr = s * dp, s.unsqueeze(-1) * dr * s.unsqueeze(-2)
         eye = torch.eye(3, dtype=dr.dtype, device=dr.device)
         centers_dp, centers_dr = [torch.zeros_like(dp[0])], [eye]
         for _ in range(1, self.spec.components):
@@ -269,14 +180,14 @@ class MixtureDensityNetwork(SkillEffectModel):
         last = self.net[-1]
         assert isinstance(last, nn.Linear)
         bias = last.bias[:-1].view(self.spec.components, self._PER_COMPONENT)
-        identity = torch.tensor(_IDENTITY_6D, dtype=bias.dtype, device=bias.device)
+        identity = torch.tensor(IDENTITY_6D, dtype=bias.dtype, device=bias.device)
         for k, (t, r) in enumerate(zip(centers_dp, centers_dr, strict=True)):
             bias[k, 1:4] = (t / self.delta_scale).to(bias.dtype)
             bias[k, 4:10] = se3.to_6d(r).to(bias.dtype) - identity
 
     def mixture(self, initial: Tensor, push: Tensor) -> MixtureOutput:
         """Broadcasting :meth:`forward`: ``[..., 7]``, ``[..., 14]`` -> parameters ``[...]``."""
-        x, u, batch = _flatten(initial, push)
+        x, u, batch = flatten_batch(initial, push)
         out = self(x, u)
         return MixtureOutput(*(t.reshape(*batch, *t.shape[1:]) for t in out))
 
@@ -303,7 +214,7 @@ class MixtureDensityNetwork(SkillEffectModel):
         self, initial: Tensor, push: Tensor, final: Tensor, weight: Tensor | None = None
     ) -> Tensor:
         """Mean negative log-likelihood (App. E.3, eq. L_MDN), optionally row-weighted ``[N]``."""
-        return _mean(-self.log_prob(initial, push, final), weight)
+        return weighted_mean(-self.log_prob(initial, push, final), weight)
 
     @torch.no_grad()
     def sample(self, initial: Tensor, push: Tensor, generator: torch.Generator | None) -> Tensor:
@@ -341,16 +252,17 @@ class PointRegressor(SkillEffectModel):
     It has no density; :meth:`sample` returns the point prediction.
     """
 
-    def __init__(self, spec: ModelSpec) -> None:
+    def __init__(self, spec: ModelSpec, planes: Tensor | None = None) -> None:
         if spec.kind != "regressor":
             raise ValueError(f"PointRegressor needs kind 'regressor', got {spec.kind!r}")
-        super().__init__(spec, 9)
+        super().__init__(spec, 9, planes)
 
     def forward(self, initial: Tensor, push: Tensor) -> tuple[Tensor, Tensor]:
         """Predicted ``(dp [N, 3], dR [N, 3, 3])`` for ``[N, 7]``, ``[N, 14]``."""
-        out = self._body(initial, push)
-        identity = torch.tensor(_IDENTITY_6D, dtype=out.dtype, device=out.device)
-        return out[..., :3] * self.delta_scale, se3.from_6d(out[..., 3:] + identity)
+        out, s = self._body(initial, push)
+        identity = torch.tensor(IDENTITY_6D, dtype=out.dtype, device=out.device)
+        dr = se3.from_6d(out[..., 3:] + identity)
+        return s * out[..., :3] * self.delta_scale, s.unsqueeze(-1) * dr * s.unsqueeze(-2)
 
     def errors(self, initial: Tensor, push: Tensor, final: Tensor) -> tuple[Tensor, Tensor]:
         """Position error (m) and geodesic rotation error (rad), each ``[N]``."""
@@ -367,19 +279,21 @@ class PointRegressor(SkillEffectModel):
         dp, dr = se3.pose_delta(initial.to(dp_hat.dtype), final.to(dp_hat.dtype))
         pos = (((dp - dp_hat) / self.delta_scale) ** 2).sum(-1)
         theta = roma.rotmat_to_rotvec(dr_hat.transpose(-1, -2) @ dr).norm(dim=-1)
-        return _mean(pos + theta, weight)
+        return weighted_mean(pos + theta, weight)
 
     @torch.no_grad()
     def sample(self, initial: Tensor, push: Tensor, generator: torch.Generator | None) -> Tensor:
         """The point prediction ``[..., 7]`` (``generator`` is unused: a Dirac)."""
-        x, u, batch = _flatten(initial, push)
+        x, u, batch = flatten_batch(initial, push)
         dp, dr = self(x, u)
         final = se3.apply_delta(x.to(dp.dtype), dp, dr)
         return final.reshape(*batch, 7).to(initial.dtype)
 
 
-def build_model(spec: ModelSpec) -> MixtureDensityNetwork | PointRegressor:
-    """A fresh (untrained) model for ``spec``."""
+def build_model(
+    spec: ModelSpec, planes: Tensor | None = None
+) -> MixtureDensityNetwork | PointRegressor:
+    """A fresh (untrained) model for ``spec`` and the hull ``planes`` ``[F, 4]`` of its object."""
     if spec.kind == "mdn":
-        return MixtureDensityNetwork(spec)
-    return PointRegressor(spec)
+        return MixtureDensityNetwork(spec, planes)
+    return PointRegressor(spec, planes)

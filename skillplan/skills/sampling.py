@@ -80,7 +80,7 @@ class PushSampling:
     height_power: float = 2.0
     lateral_overshoot: float = 1.2
     clearance: tuple[float, float] = (0.01, 0.03)
-    travel: tuple[float, float] = (0.02, 0.15)
+    travel: tuple[float, float] = (0.02, 0.35)
     speed: float = 0.15
     acceleration: float = 1.0
     counter_friction: tuple[float, float] = (0.3, 0.7)
@@ -318,7 +318,11 @@ def randomized_push(
 
 
 def sample_push(
-    seed: int, geometry: BottleGeometry, sampling: PushSampling, pusher_radius: float
+    seed: int,
+    geometry: BottleGeometry,
+    sampling: PushSampling,
+    pusher_radius: float,
+    execution: int | None = None,
 ) -> PushSample:
     """Draw one push instance (initial pose, nominal and executed push, frictions).
 
@@ -327,6 +331,11 @@ def sample_push(
         geometry: the bottle.
         sampling: the push distribution.
         pusher_radius: radius of the pusher's tip (m).
+        execution: if given, the randomisation (frictions, execution noise, speed)
+            is drawn from ``default_rng([seed, 3, execution])`` instead of the
+            push's own stream: the same nominal push executed afresh, under
+            exactly the dataset's randomisation (the simulator's outcome
+            distribution for that push, App. E.3).
     """
     s = sampling
     rng = np.random.default_rng(seed)
@@ -336,6 +345,8 @@ def sample_push(
     frame = _Frame.at(geometry, pose)
     yaw, height, offset, clearance, travel = _draw_push(rng, frame, s, pusher_radius)
     start, end = _segment(frame, yaw, height, offset, clearance, travel, pusher_radius)
+    if execution is not None:
+        rng = np.random.default_rng([int(seed), 3, int(execution)])
     counter_friction = rng.uniform(*s.counter_friction)
     pusher_friction = rng.uniform(*s.pusher_friction)
     e_yaw = yaw + np.deg2rad(s.noise_direction_deg) * rng.standard_normal()

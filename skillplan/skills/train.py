@@ -6,19 +6,14 @@ watches a *monitor* subset of the training pushes (``monitor_fraction`` of the
 push indices, drawn from the seed, all rows of a push together), and the
 validation split only gives the reported metrics.
 
-App. E.3 compares the models on low, middle and high pushes of an upright bottle.
-Classes are defined relative to the **measured tipping height** ``h_tip``: the
-``onset_quantile`` quantile of the push heights of training pushes that toppled an
-upright bottle (where toppling sets in). Low: ``h < h_tip``; middle:
-``h_tip + middle[0] <= h < h_tip + middle[1]``; high: ``h >= h_tip + high_from``.
-Only pushes that touched the bottle (its pose changed) count. For each class the
-report gives the simulator's topple frequency, and for the model the fraction of
-predicted samples that are physically plausible (in a resting pose at its resting
-height: :func:`skillplan.skills.bottle.classify_poses`), upright and toppled, and
-the held-out NLL (MDNs) or the point errors (regressor, which has no density).
-For middle pushes the simulator's frequency is also measured afresh: each held-out
-middle push is re-executed ``sim_repeats`` times under the dataset's domain
-randomisation (:func:`skillplan.skills.sampling.randomized_push`).
+The App. E.3 comparison (low, middle and high pushes; held-out rows and fresh
+middle pushes re-executed in the simulator) is :mod:`skillplan.skills.e3`.
+
+The model's clearance feature needs the object's hull: it is built from the
+bottle recorded in the dataset's manifest (whose mesh hash must match the mesh
+this code generates) inflated by the manifest's pusher radius, stored in the
+checkpoint, and the card names the object (``"object"``: name, dimensions,
+mesh sha256) so that a planner can refuse a model made for another object.
 """
 
 from __future__ import annotations
@@ -36,9 +31,10 @@ import torch
 from tqdm.auto import tqdm
 
 from skillplan._validation import check_positive_int
-from skillplan.skills import se3
 from skillplan.skills.checkpoint import CHECKPOINT_FORMAT
-from skillplan.skills.dataset import PushDataset, load_dataset, manifest_digest
+from skillplan.skills.dataset import DatasetError, PushDataset, load_dataset, manifest_digest
+from skillplan.skills.e3 import CLASSES, e3_comparison, fresh_middle, tipping_height
+from skillplan.skills.features import NUM_FEATURES
 from skillplan.skills.models import (
     MixtureDensityNetwork,
     ModelSpec,
@@ -47,8 +43,6 @@ from skillplan.skills.models import (
 )
 
 __all__ = ["CLASSES", "TrainConfig", "e3_comparison", "load_config", "tipping_height", "train"]
-
-CLASSES = ("low", "middle", "high")
 
 
 @dataclass(frozen=True)
@@ -64,9 +58,11 @@ class TrainConfig:
         grad_clip: gradient norm clip.
         noop_weight: loss weight of the synthetic no-op rows (App. E.4) relative to
             the simulated ones (there are ``noops_per_push`` of them per push).
-        samples: predicted samples per held-out push for the E.3 metrics.
-        sim_repeats: fresh randomised simulations per held-out middle push (0: skip).
-        onset_quantile, middle, high_from: the push classes (module docstring), m.
+        samples: predicted samples per push for the E.3 metrics.
+        sim_repeats: randomised re-executions per middle push, held-out and
+            fresh (0: skip both).
+        fresh_pushes: fresh middle pushes for the topple-frequency comparison (0: skip).
+        onset_quantile, middle, high_from: the push classes (:mod:`~skillplan.skills.e3`), m.
     """
 
     epochs: int = 300
@@ -79,6 +75,7 @@ class TrainConfig:
     noop_weight: float = 1.0
     samples: int = 200
     sim_repeats: int = 20
+    fresh_pushes: int = 200
     onset_quantile: float = 0.05
     middle: tuple[float, float] = (0.01, 0.04)
     high_from: float = 0.05
@@ -86,8 +83,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "patience", "samples"):
             check_positive_int(name, getattr(self, name))
-        if self.sim_repeats < 0:
-            raise ValueError(f"sim_repeats must be >= 0, got {self.sim_repeats}")
+        for name in ("sim_repeats", "fresh_pushes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
         if not 0 < self.monitor_fraction < 1:
             raise ValueError(f"monitor_fraction must lie in (0, 1), got {self.monitor_fraction}")
         if self.learning_rate <= 0 or self.weight_decay < 0 or self.grad_clip <= 0:
@@ -136,126 +135,6 @@ def load_config(path: str | Path | None) -> tuple[dict[str, Any], TrainConfig]:
     return model, TrainConfig(**options)
 
 
-def _moved(data: PushDataset) -> torch.Tensor:
-    return (data.final_pose != data.initial_pose).any(-1)
-
-
-def tipping_height(data: PushDataset, quantile: float = 0.05) -> float:
-    """Measured tipping height (m): ``quantile`` of the heights of pushes that toppled.
-
-    Counts simulated pushes of an upright bottle (``initial_resting == 0``) that
-    left it lying (``final_resting`` 1 or 2).
-
-    Raises:
-        ValueError: if no push in ``data`` toppled an upright bottle.
-    """
-    toppled = ~data.noop & (data.initial_resting == 0) & (data.final_resting > 0)
-    if not bool(toppled.any()):
-        raise ValueError("no push in the training data toppled an upright bottle")
-    return float(torch.quantile(data.push_height[toppled].double(), quantile))
-
-
-def _classes(data: PushDataset, h_tip: float, config: TrainConfig) -> dict[str, torch.Tensor]:
-    base = ~data.noop & (data.initial_resting == 0) & _moved(data)
-    h = data.push_height.double() - h_tip
-    return {
-        "low": base & (h < 0),
-        "middle": base & (h >= config.middle[0]) & (h < config.middle[1]),
-        "high": base & (h >= config.high_from),
-    }
-
-
-def _resting(poses: torch.Tensor) -> np.ndarray:
-    from skillplan.skills.bottle import BottleGeometry, classify_poses
-
-    p = poses.detach().double().cpu().numpy()
-    return classify_poses(p[..., 3:], list(BottleGeometry.build().poses), p[..., 2])
-
-
-def _simulate_topples(data: PushDataset, repeats: int, seed: int) -> float:
-    """Topple frequency of the pushes in ``data`` re-executed ``repeats`` times each."""
-    from skillplan.skills.sampling import randomized_push
-    from skillplan.skills.scene import PushScene, SceneConfig
-
-    config = SceneConfig.from_dict(data.manifest["scene"])
-    toppled = []
-    with PushScene(config) as scene:
-        for i in range(len(data)):
-            pose = data.initial_pose[i].double().numpy()
-            start, end = data.push_start[i].double().numpy(), data.push_end[i].double().numpy()
-            for r in range(repeats):
-                sample = randomized_push(
-                    scene.geometry,
-                    config.sampling,
-                    pose,
-                    start,
-                    end,
-                    config.pusher_radius,
-                    seed=int(np.random.SeedSequence([seed, i, r]).generate_state(1)[0]),
-                )
-                toppled.append(scene.execute(sample).final_resting > 0)
-    return float(np.mean(toppled))
-
-
-@torch.no_grad()
-def e3_comparison(
-    model: MixtureDensityNetwork | PointRegressor,
-    heldout: PushDataset,
-    h_tip: float,
-    config: TrainConfig,
-    *,
-    seed: int = 0,
-) -> dict[str, dict[str, Any]]:
-    """App. E.3 metrics per push class on held-out data (see the module docstring).
-
-    Returns:
-        ``{class: {"pushes", "sim_topple_freq", "plausible_frac", "upright_frac",
-        "topple_frac", "nll" (None for the regressor), "position_error_m",
-        "rotation_error_rad", ...}}``; ``middle`` also has ``sim_topple_freq_fresh``
-        and, for MDNs, ``move_prob`` (mean probability that the object moves) and
-        ``mode_weights`` (mean weight of the components whose mean pose is
-        upright / lying / neither).
-    """
-    gen = torch.Generator().manual_seed(seed)
-    out: dict[str, dict[str, Any]] = {}
-    for name, mask in _classes(heldout, h_tip, config).items():
-        d = heldout.subset(mask)
-        row: dict[str, Any] = {"pushes": len(d)}
-        if len(d) == 0:
-            out[name] = row
-            continue
-        row["sim_topple_freq"] = float((d.final_resting > 0).double().mean())
-        init = d.initial_pose.unsqueeze(1).expand(-1, config.samples, 7)
-        pred = _resting(model.sample(init, d.push.unsqueeze(1), gen))  # [P, S]
-        row["plausible_frac"] = float((pred >= 0).mean())
-        row["upright_frac"] = float((pred == 0).mean())
-        row["topple_frac"] = float((pred > 0).mean())
-        if isinstance(model, MixtureDensityNetwork):
-            row["nll"] = float(-model.log_prob(d.initial_pose, d.push, d.final_pose).mean())
-            mix = model.mixture(d.initial_pose, d.push)
-            mean_pose = se3.apply_delta(
-                d.initial_pose.unsqueeze(1).expand(-1, mix.loc.shape[1], 7), mix.loc, mix.rot
-            )
-            kind = _resting(mean_pose)  # [P, K]
-            w = mix.weights.double().numpy()
-            row["move_prob"] = float(mix.move_logit.sigmoid().mean())
-            row["mode_weights"] = {
-                "upright": float((w * (kind == 0)).sum(1).mean()),
-                "lying": float((w * (kind > 0)).sum(1).mean()),
-                "neither": float((w * (kind < 0)).sum(1).mean()),
-            }
-        else:
-            row["nll"] = None
-            pos, rot = model.errors(d.initial_pose, d.push, d.final_pose)
-            row["position_error_m"] = float(pos.mean())
-            row["rotation_error_rad"] = float(rot.mean())
-        if name == "middle" and config.sim_repeats > 0:
-            row["sim_topple_freq_fresh"] = _simulate_topples(d, config.sim_repeats, seed)
-            row["sim_repeats"] = config.sim_repeats
-        out[name] = row
-    return out
-
-
 def _monitor_mask(data: PushDataset, fraction: float, gen: torch.Generator) -> torch.Tensor:
     pushes = torch.unique(data.push_index)
     count = min(max(1, round(fraction * len(pushes))), len(pushes) - 1)
@@ -280,6 +159,27 @@ def _batched_loss(
         loss = model.loss(data.initial_pose[s], data.push[s], data.final_pose[s], weight[s])
         total += float(loss) * float(weight[s].sum())
     return total / float(weight.sum())
+
+
+def _object(manifest: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
+    """Hull planes ``[F, 4]`` (inflated by the pusher radius) and card entry of the data's object.
+
+    Raises:
+        DatasetError: if this code generates another mesh than the dataset's.
+    """
+    from skillplan.skills.bottle import BottleGeometry, BottleSpec
+    from skillplan.skills.contact import hull_planes
+
+    scene = manifest["scene"]
+    spec = BottleSpec(**scene["bottle"])
+    geometry = BottleGeometry.build(spec)
+    if geometry.digest != manifest["bottle_mesh_sha256"]:
+        raise DatasetError(
+            f"the dataset's bottle mesh {manifest['bottle_mesh_sha256'][:12]}... is not the one "
+            f"this code generates ({geometry.digest[:12]}...)"
+        )
+    planes = torch.from_numpy(hull_planes(geometry, scene["pusher_radius"])).float()
+    return planes, {"name": "bottle", "spec": asdict(spec), "mesh_sha256": geometry.digest}
 
 
 def train(
@@ -311,15 +211,16 @@ def train(
     t0 = time.perf_counter()
     train_all = load_dataset(data_dir, "train")
     heldout = load_dataset(data_dir, "val")
+    planes, obj = _object(train_all.manifest)
     gen = torch.Generator().manual_seed(seed)
     monitor_rows = _monitor_mask(train_all, config.monitor_fraction, gen)
     fit, monitor = train_all.subset(~monitor_rows), train_all.subset(monitor_rows)
     with torch.random.fork_rng():
         torch.manual_seed(seed)
-        model = build_model(spec)
+        model = build_model(spec, planes)
     model.fit_normalization(fit.initial_pose, fit.push, fit.final_pose)
     if isinstance(model, MixtureDensityNetwork):
-        model.seed_components(fit.initial_pose, fit.final_pose, gen)
+        model.seed_components(fit.initial_pose, fit.push, fit.final_pose, gen)
     model.to(device)
     fit_d, monitor_d = fit.to(device), monitor.to(device)
     weight = torch.where(fit_d.noop, config.noop_weight, 1.0).to(fit_d.initial_pose.dtype)
@@ -366,8 +267,12 @@ def train(
         )
     else:
         metrics["val_nll"] = None
-    e3 = e3_comparison(model, heldout, h_tip, config, seed=seed)
+    from skillplan.skills.scene import SceneConfig
+
     manifest = train_all.manifest
+    scene = SceneConfig.from_dict(manifest["scene"])
+    e3 = e3_comparison(model, heldout, h_tip, config, scene, seed=seed)
+    fresh = fresh_middle(model, h_tip, config, scene, seed=seed)
     report = {
         "format": CHECKPOINT_FORMAT,
         "model": spec.kind,
@@ -375,8 +280,10 @@ def train(
         "architecture": {
             **asdict(spec),
             "activation": "relu",
-            "inputs": "initial pose (position + 6D rotation), push start and end poses in "
-            "the object frame (position + 6D each): 27 features, standardised",
+            "inputs": "initial pose through its height z and the gravity direction in the "
+            "object frame (R^T e_z) only (SE(2)-invariant), push start and end poses in the "
+            "object frame (position + 6D each), clearance of the push segment from the "
+            f"object's hull inflated by the pusher radius: {NUM_FEATURES} features, standardised",
             "outputs": "mixture over the pose change in the initial object frame, "
             "components Gaussian in the SE(3) tangent space at their mean"
             if spec.kind == "mdn"
@@ -392,6 +299,7 @@ def train(
             "monitor_rows": len(monitor),
             "val_rows": len(heldout),
         },
+        "object": obj,
         "seed": seed,
         "training": asdict(config),
         "epochs_run": len(history),
@@ -403,6 +311,7 @@ def train(
         "val_nll": metrics["val_nll"],
         "e3": e3,
         "middle_push": e3["middle"],
+        "middle_fresh": fresh,
         "environment": {"torch": torch.__version__, "numpy": np.__version__},
     }
     return model, report

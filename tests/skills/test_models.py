@@ -19,7 +19,7 @@ from scipy.stats import multivariate_normal
 
 from skillplan.propagation import monte_carlo_chain
 from skillplan.skills import se3
-from skillplan.skills.checkpoint import load_model, save_model
+from skillplan.skills.checkpoint import CHECKPOINT_FORMAT, load_model, save_model
 from skillplan.skills.models import (
     MixtureDensityNetwork,
     ModelSpec,
@@ -182,15 +182,23 @@ def test_seeded_components_start_at_distinct_outcomes():
     tilted = torch.arange(n) >= 50  # half the outcomes unchanged, half toppled
     dr = torch.where(tilted.reshape(n, 1, 1), tilt, torch.eye(3, dtype=tilt.dtype))
     final = se3.apply_delta(initial, dp * tilted.unsqueeze(-1), dr)
-    push = torch.tensor([0.0] * 6 + [1.0], dtype=torch.float64).repeat(n, 2)  # identity poses
+    # pushes along +y of the object frame: in the canonical half of the mirror symmetry
+    push = torch.tensor([0.0, -0.1, 0.05, 0, 0, 0, 1, 0.0, 0.1, 0.05, 0, 0, 0, 1]).double()
+    push = push.repeat(n, 1)
     model.fit_normalization(initial, push, final)
-    model.seed_components(initial, final, torch.Generator().manual_seed(0))
+    model.seed_components(initial, push, final, torch.Generator().manual_seed(0))
     with torch.no_grad():
         model.net[-1].weight.zero_()  # the outputs are the seeded biases alone
     mix = model.mixture(initial[:1], push[:1])
     torch.testing.assert_close(mix.rot[0, 0], torch.eye(3, dtype=tilt.dtype))
     torch.testing.assert_close(mix.rot[0, 1], tilt)
     torch.testing.assert_close(mix.loc[0], torch.stack([0 * dp[0], dp[0]]))
+    # the mirror image of the push (along -y) gets the mirror image of the outcomes
+    back = push[:1, [7, 8, 9, 10, 11, 12, 13, 0, 1, 2, 3, 4, 5, 6]]
+    mix = model.mixture(initial[:1], back)
+    s = torch.tensor([1.0, -1.0, 1.0], dtype=torch.float64)
+    torch.testing.assert_close(mix.rot[0, 1], tilt.mT)  # S R_x(90 deg) S = R_x(-90 deg)
+    torch.testing.assert_close(mix.loc[0, 1], dp[0] * s)
 
 
 def test_sample_broadcasts_for_monte_carlo_chain():
@@ -249,7 +257,7 @@ def test_checkpoint_of_another_architecture_is_named(tmp_path: Path):
     mdn = small_model().float()
     bad = tmp_path / "bad.safetensors"
     meta = {
-        "format": "skillplan-push-model/1",
+        "format": CHECKPOINT_FORMAT,
         "spec": json.dumps({**vars(SMALL), "components": 3}),
     }
     save_file({k: v.contiguous() for k, v in mdn.state_dict().items()}, str(bad), metadata=meta)
@@ -257,7 +265,7 @@ def test_checkpoint_of_another_architecture_is_named(tmp_path: Path):
         load_model(bad)
     foreign = tmp_path / "foreign.safetensors"
     save_file({"w": torch.zeros(2)}, str(foreign))
-    with pytest.raises(ValueError, match=r"foreign\.safetensors is not a skillplan-push-model"):
+    with pytest.raises(ValueError, match=r"foreign\.safetensors is not a skillplan-push-model/2"):
         load_model(foreign)
     pickled = tmp_path / "pickled.safetensors"
     torch.save(mdn.state_dict(), pickled)
@@ -279,11 +287,33 @@ def test_spec_validation():
 
 
 def test_shipped_model_loads_and_matches_its_card():
+    from dataclasses import asdict
+
+    from skillplan.skills.bottle import BottleGeometry
+    from skillplan.skills.contact import hull_planes
+    from skillplan.skills.scene import SceneConfig
+
     path = DATA / "models" / "push-mdn2.safetensors"
     card = json.loads(path.with_suffix(".json").read_text())
     model = load_model(path, kind="mdn")
     assert model.spec.components == 2 and model.spec.hidden == (256, 256)
     assert card["model"] == "mdn" and card["components"] == 2
+    assert card["format"] == CHECKPOINT_FORMAT
     assert len(card["dataset"]["manifest_sha256"]) == 64
     assert card["commands"]["train"].startswith("skillplan train ")
     assert card["commands"]["collect"].startswith("skillplan collect ")
+    # made for the bottle this code generates, with its hull in the clearance feature
+    scene = SceneConfig()
+    geometry = BottleGeometry.build(scene.bottle)
+    assert card["object"] == {
+        "name": "bottle",
+        "spec": asdict(scene.bottle),
+        "mesh_sha256": geometry.digest,
+    }
+    planes = torch.from_numpy(hull_planes(geometry, scene.pusher_radius)).float()
+    assert torch.equal(model.hull_planes, planes) and model.mirror
+    # the card's App. E.3 Must-show: both outcomes of middle pushes, the simulator's rate
+    fresh = card["middle_fresh"]
+    assert fresh["pushes"] >= 100 and fresh["sim_repeats"] >= 10
+    assert min(fresh["mode_weights"]["upright"], fresh["mode_weights"]["lying"]) >= 0.2
+    assert abs(fresh["topple_frac"] - fresh["sim_topple_freq"]) <= 0.1
