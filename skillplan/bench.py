@@ -6,6 +6,7 @@ implementations on identical inputs.
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -45,13 +46,15 @@ class DragPointMass(Dynamics):
         return (self.noise * eye).expand(*x.shape, 6)
 
 
-def _median_time(fn: Callable[[], Any], repeats: int) -> float:
-    times = []
+def _median_times(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
+    """Median wall time of each function; calls alternate, so load changes hit all alike."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(t) for name, t in times.items()}
 
 
 def bench_unscented_rollout(
@@ -72,7 +75,8 @@ def bench_unscented_rollout(
     actions = torch.randn(batch, horizon, 2, generator=gen, dtype=dtype)
     ut = UnscentedTransform(2.0)
     with torch.no_grad():
-        batched_s = _median_time(lambda: rollout(belief0, actions, dyn, ut), 3)
+        timed = _median_times({"batched": lambda: rollout(belief0, actions, dyn, ut)}, 7)
+        batched_s = timed["batched"]
         n_loop = batch if loop_samples is None else min(loop_samples, batch)
         start = time.perf_counter()
         looped = [rollout(belief0, actions[b], dyn, ut).means[-1] for b in range(n_loop)]
@@ -122,33 +126,42 @@ def bench_mppi_iteration(
     belief0 = GaussianBelief(x0, 1e-3 * torch.eye(4, dtype=dtype))
     problem = Problem(dyn, belief0, goal, horizon, running_cost=running_cost, propagator=MeanOnly())
     ours = MPPI(num_samples=num_samples, iterations=1, init_variance=0.25, final_variance=None)
-    ours_s = _median_time(lambda: ours.solve(problem, seed=seed), repeats)
-    result: dict[str, Any] = {"num_samples": num_samples, "horizon": horizon, "ours_s": ours_s}
+    fns: dict[str, Callable[[], Any]] = {"ours": lambda: ours.solve(problem, seed=seed)}
+    result: dict[str, Any] = {"num_samples": num_samples, "horizon": horizon}
     try:
         import pytorch_mppi
     except ImportError:
         result["pytorch_mppi"] = "not installed (pip install pytorch-mppi)"
-        return result
-    torch.manual_seed(seed)
-    ctrl = pytorch_mppi.MPPI(
-        lambda x, u: dyn(x, u),
-        lambda x, u: running_cost(x, u),
-        4,
-        0.25 * torch.eye(2, dtype=dtype),
-        num_samples=num_samples,
-        horizon=horizon,
-        lambda_=1.0,
-        terminal_state_cost=lambda states, actions: (states[0, :, -1] @ Q * states[0, :, -1]).sum(
-            -1
-        ),
-    )
-    theirs_s = _median_time(lambda: ctrl.command(x0), repeats)
-    result.update({"pytorch_mppi_s": theirs_s, "ratio_theirs_over_ours": theirs_s / ours_s})
+    else:
+        torch.manual_seed(seed)
+        ctrl = pytorch_mppi.MPPI(
+            lambda x, u: dyn(x, u),
+            lambda x, u: running_cost(x, u),
+            4,
+            0.25 * torch.eye(2, dtype=dtype),
+            num_samples=num_samples,
+            horizon=horizon,
+            lambda_=1.0,
+            terminal_state_cost=lambda states, actions: (
+                states[0, :, -1] @ Q * states[0, :, -1]
+            ).sum(-1),
+        )
+        fns["theirs"] = lambda: ctrl.command(x0)
+    times = _median_times(fns, repeats)
+    result["ours_s"] = times["ours"]
+    if "theirs" in times:
+        result["pytorch_mppi_s"] = times["theirs"]
+        result["ratio_theirs_over_ours"] = times["theirs"] / times["ours"]
     return result
 
 
 def bench_core(quick: bool = False, seed: int = 0) -> dict[str, Any]:
-    """Both core benchmarks; ``quick`` shrinks them for smoke tests."""
+    """Both core benchmarks; ``quick`` shrinks them for smoke tests.
+
+    The report carries the 1/5/15-minute load averages before and after: timings on a
+    shared machine are only comparable within one run.
+    """
+    load_before = os.getloadavg()
     if quick:
         ut = bench_unscented_rollout(batch=20, horizon=10, loop_samples=5, seed=seed)
         mppi = bench_mppi_iteration(num_samples=50, horizon=5, repeats=2, seed=seed)
@@ -160,4 +173,5 @@ def bench_core(quick: bool = False, seed: int = 0) -> dict[str, Any]:
         "mppi_iteration": mppi,
         "seed": seed,
         "threads": torch.get_num_threads(),
+        "load_average": {"before": load_before, "after": os.getloadavg()},
     }

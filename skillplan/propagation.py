@@ -317,10 +317,10 @@ class UnscentedTransform:
         """Beliefs after every action of ``actions [..., T, m]``: means ``[..., T + 1, n]``
         and factors ``[..., T + 1, n, n]`` (``mean``, ``scale_tril`` batched like ``actions``).
 
-        Without autograd, each step writes into buffers allocated once (step-major; the
-        factors laid out as LAPACK writes them) and the Cholesky errors are checked once
-        at the end; if any step needed jitter, the rollout reruns step by step with
-        :func:`robust_cholesky`.
+        Without autograd, each step writes into buffers allocated once (step-major; each
+        covariance is factorised in place, laid out as LAPACK wants it) and the Cholesky
+        errors are checked once at the end; if any step needed jitter, the rollout
+        reruns step by step with :func:`robust_cholesky`.
         """
         if torch.is_grad_enabled():
             return _stepwise(self, mean, scale_tril, actions, dynamics)
@@ -336,8 +336,8 @@ class UnscentedTransform:
             self._write_points(means[t], trils[t], sigma)
             moved = dynamics(sigma, action.unsqueeze(-2))
             noise = dynamics.process_noise(means[t], action)
-            _, cov = _centred_moments(moved, w, noise, gram_in, means[t + 1])
-            torch.linalg.cholesky_ex(cov, out=(trils[t + 1], info[t]))
+            _centred_moments(moved, w, noise, gram_in, means[t + 1], trils[t + 1])
+            torch.linalg.cholesky_ex(trils[t + 1], out=(trils[t + 1], info[t]))  # in place
         if bool(info.any()):
             return _stepwise(self, mean, scale_tril, actions, dynamics)
         return means.movedim(0, -2), trils.movedim(0, -3)
@@ -354,6 +354,7 @@ def _centred_moments(
     noise: Tensor | None,
     gram_in: Tensor | None = None,
     mean_out: Tensor | None = None,
+    cov_out: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Unscented moments of moved points ``y [..., 2n + 1, k]`` whose off-centre weights
     are ``w`` (all summing to one): mean ``y_0 + w sum_i d_i`` and covariance
@@ -361,7 +362,7 @@ def _centred_moments(
 
     ``[d | 1]^T [d | 1]`` gives both sums in one batched GEMM. ``gram_in`` is an
     optional ``[..., 2n, k + 1]`` buffer whose last column holds ones (no autograd);
-    ``mean_out`` receives the mean.
+    ``mean_out`` and ``cov_out`` receive the moments.
     """
     k = moved.shape[-1]
     if gram_in is None:
@@ -372,7 +373,10 @@ def _centred_moments(
     gram = gram_in.mT @ gram_in  # [..., k + 1, k + 1]
     mean = torch.add(moved[..., 0, :], gram[..., :k, k], alpha=w, out=mean_out)
     scatter = gram[..., :k, :k]
-    cov = scatter * w if noise is None else torch.add(noise, scatter, alpha=w)
+    if noise is None:
+        cov = torch.mul(scatter, w, out=cov_out)
+    else:
+        cov = torch.add(noise, scatter, alpha=w, out=cov_out)
     return mean, cov
 
 
