@@ -157,7 +157,8 @@ class BeliefTrajectory:
 
     Attributes:
         means: ``[..., T + 1, n]``.
-        scale_trils: ``[..., T + 1, n, n]``.
+        scale_trils: ``[..., T + 1, n, n]``. Rollouts may return both as strided views
+            (stored step by step, a fixed factor broadcast): read them, don't write.
         propagator: what placed the sigma points; they are recomputed from the
             stored beliefs on first use (one batched call over all steps), so
             rollouts that never look at them do not pay for storing them.
@@ -317,10 +318,10 @@ class UnscentedTransform:
         """Beliefs after every action of ``actions [..., T, m]``: means ``[..., T + 1, n]``
         and factors ``[..., T + 1, n, n]`` (``mean``, ``scale_tril`` batched like ``actions``).
 
-        Without autograd, each step writes into buffers allocated once (step-major; each
-        covariance is factorised in place, laid out as LAPACK wants it) and the Cholesky
-        errors are checked once at the end; if any step needed jitter, the rollout
-        reruns step by step with :func:`robust_cholesky`.
+        Without autograd, each step writes into buffers allocated once (step-major, laid
+        out as LAPACK reads and writes them) and the Cholesky errors are checked once at
+        the end; if any step needed jitter, the rollout reruns step by step with
+        :func:`robust_cholesky`.
         """
         if torch.is_grad_enabled():
             return _stepwise(self, mean, scale_tril, actions, dynamics)
@@ -330,14 +331,15 @@ class UnscentedTransform:
         info = torch.empty(T, *batch, dtype=torch.int32, device=mean.device)
         sigma = mean.new_empty(*batch, 2 * n + 1, n)
         gram_in = mean.new_ones(*batch, 2 * n, n + 1)
+        cov = mean.new_empty(*batch, n, n).mT  # column-major, as LAPACK reads it
         w = 0.5 / self.beta**2
         means[0], trils[0] = mean, scale_tril
         for t, action in enumerate(actions.unbind(-2)):
             self._write_points(means[t], trils[t], sigma)
             moved = dynamics(sigma, action.unsqueeze(-2))
             noise = dynamics.process_noise(means[t], action)
-            _centred_moments(moved, w, noise, gram_in, means[t + 1], trils[t + 1])
-            torch.linalg.cholesky_ex(trils[t + 1], out=(trils[t + 1], info[t]))  # in place
+            _centred_moments(moved, w, noise, gram_in, means[t + 1], cov)
+            torch.linalg.cholesky_ex(cov, out=(trils[t + 1], info[t]))
         if bool(info.any()):
             return _stepwise(self, mean, scale_tril, actions, dynamics)
         return means.movedim(0, -2), trils.movedim(0, -3)
