@@ -97,6 +97,7 @@ def _predicted(
         "plausible_frac": float((pred >= 0).mean()),
         "upright_frac": float((pred == 0).mean()),
         "topple_frac": float((pred > 0).mean()),
+        "_topple_per_push": (pred > 0).mean(1),
     }
     if isinstance(model, MixtureDensityNetwork):
         mix = model.mixture(initial, push)
@@ -132,6 +133,22 @@ def _execute(scene_config: SceneConfig, seeds: list[int], repeats: int) -> dict[
     return {"final_resting": resting, "moved": moved}
 
 
+def _gap(model_topple: np.ndarray, sim_toppled: np.ndarray) -> dict[str, float]:
+    """Model minus simulator topple frequency over the same pushes, and its standard error.
+
+    Args:
+        model_topple: ``[P]`` fraction of each push's predicted samples that are lying.
+        sim_toppled: ``[P, R]`` whether each of its ``R`` simulations left it lying.
+
+    The standard error is that of the mean of the per-push differences (the
+    pushes are the independent units; it includes the simulations' and the
+    samples' own noise).
+    """
+    diff = model_topple - sim_toppled.mean(1)
+    se = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+    return {"topple_gap": float(diff.mean()), "topple_gap_se": se}
+
+
 @torch.no_grad()
 def e3_comparison(
     model: MixtureDensityNetwork | PointRegressor,
@@ -150,7 +167,8 @@ def e3_comparison(
         "rotation_error_rad", ...}}``; MDNs also give ``move_prob`` (mean
         probability that the object moves) and ``mode_weights`` (mean weight of the
         components whose mean pose is upright / lying / neither); ``middle`` has
-        ``sim_topple_freq_fresh`` (its rows re-executed ``sim_repeats`` times).
+        ``sim_topple_freq_fresh`` (its rows re-executed ``sim_repeats`` times) and
+        ``topple_gap`` / ``topple_gap_se`` against it (:func:`_gap`).
     """
     gen = torch.Generator().manual_seed(seed)
     base = ~heldout.noop & (heldout.initial_resting == 0)
@@ -164,6 +182,7 @@ def e3_comparison(
             continue
         row["sim_topple_freq"] = float((d.final_resting > 0).double().mean())
         row |= _predicted(model, d.initial_pose, d.push, config.samples, gen)
+        per_push = row.pop("_topple_per_push")
         if isinstance(model, MixtureDensityNetwork):
             row["nll"] = float(-model.log_prob(d.initial_pose, d.push, d.final_pose).mean())
         else:
@@ -174,6 +193,7 @@ def e3_comparison(
         if name == "middle" and config.sim_repeats > 0:
             sim = _execute(scene_config, d.seed.tolist(), config.sim_repeats)
             row["sim_topple_freq_fresh"] = float((sim["final_resting"] > 0).mean())
+            row |= _gap(per_push, sim["final_resting"] > 0)
             row["sim_repeats"] = config.sim_repeats
         out[name] = row
     return out
@@ -230,7 +250,7 @@ def fresh_middle(
     Returns:
         ``{"pushes", "sim_repeats", "samples", "sim_topple_freq", "sim_upright_freq",
         "sim_move_freq" (executions that moved the bottle), "topple_frac",
-        "upright_frac", "plausible_frac", "topple_gap" (model - simulator)}`` plus
+        "upright_frac", "plausible_frac", "topple_gap", "topple_gap_se"}`` plus
         ``move_prob`` and ``mode_weights`` for MDNs; ``{}`` when
         ``config.fresh_pushes`` or ``config.sim_repeats`` is 0.
     """
@@ -249,5 +269,5 @@ def fresh_middle(
     gen = torch.Generator().manual_seed(seed)
     dtype = model.input_mean.dtype
     row |= _predicted(model, initial.to(dtype), push.to(dtype), config.samples, gen)
-    row["topple_gap"] = row["topple_frac"] - row["sim_topple_freq"]
+    return row | _gap(row.pop("_topple_per_push"), sim["final_resting"] > 0)
     return row

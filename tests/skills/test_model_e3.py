@@ -80,6 +80,7 @@ def test_fresh_middle_counts_the_same_event_for_model_and_simulator(moves: bool)
     assert 0 <= row["sim_topple_freq"] <= 1 and row["sim_move_freq"] > 0
     assert row["sim_topple_freq"] + row["sim_upright_freq"] <= 1.0
     assert row["topple_gap"] == pytest.approx(row["topple_frac"] - row["sim_topple_freq"])
+    assert np.isfinite(row["topple_gap_se"]) and row["topple_gap_se"] >= 0
     assert (
         fresh_middle(constant_model(moves), H_TIP, TrainConfig(fresh_pushes=0), SceneConfig()) == {}
     )
