@@ -287,9 +287,13 @@ def reproduce(
     bar.close()
     for needed, summary in SUMMARIES.items():
         if set(needed) <= reports.keys():
-            for row in summary(reports):
+            extra = summary(reports)
+            if not extra:
+                continue
+            for row in extra:
                 row.seed = seed
-                rows.append(row)
+            last = max(i for i, r in enumerate(rows) if r.experiment == extra[0].experiment)
+            rows[last + 1 : last + 1] = extra  # after the experiment's own rows
     return {
         "rows": [asdict(r) for r in rows],
         "runs": records,

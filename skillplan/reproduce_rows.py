@@ -74,6 +74,8 @@ def dubins_rows(case: str) -> RowsFn:
 
     def rows(r: Report) -> list[Row]:
         beta = f", beta {r['beta']:g}" if r["beta"] != 2.0 else ""
+        if r["goal"] == "gmm" and r["projection"] == "I":
+            beta += f", seed to mode {r['config']['init_mode']}"
         prob = r.get("goal_probability")
         detail = f"clearance {r['min_clearance']:.3f} m" + (
             "" if prob is None else f", P(goal) {prob:.2f}"
