@@ -155,3 +155,16 @@ def test_quick_reproduction_matches_every_command(tmp_path):
                 run["command"], tmp_path / f"{name}.json".replace("/", "-")
             )
     assert _check_rows(report, individual) > 50
+
+
+def test_a_failing_run_is_reported_and_exits_1(tmp_path):
+    out = tmp_path / "r.json"
+    missing = tmp_path / "none.safetensors"
+    args = ["reproduce", "--quick", "--only", "e3", "--model", str(missing), "--json", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 1
+    report = json.loads(out.read_text())
+    assert report["failed"] == ["e3/card"]
+    (row,) = report["rows"]
+    assert row["ours"].startswith("error:") and "none.json" in row["ours"]
+    assert report["runs"][0]["error"].startswith("ValueError")
