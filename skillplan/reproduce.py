@@ -15,7 +15,8 @@ Fig. 3 = ``fig:gmm_projections``, Fig. 4 = ``fig:amplifier``, Fig. 5 =
 ``fig:push_model_compare``).
 
 Settings: ``quick`` uses each task's reduced settings (``Config.reduced()``,
-``solve --reduced``) and small study sizes (minutes on 2 cores); otherwise the
+``solve --reduced``; the ball scored on the paper's 500 rollouts) and small study
+sizes (under a minute on 2 cores); otherwise the
 paper's (App. D tables; the arm study alone, 100 poses x 10 trials, takes over an
 hour). The E.3 rows are read from the push model's card in both modes: the card
 holds the comparison ``skillplan train`` computed when the model was made.
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import json
 import random
+import shlex
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -77,7 +79,7 @@ class Run:
 
     def command(self, seed: int) -> str | None:
         """The equivalent shell command, or ``None`` for a run that reads a file."""
-        return " ".join(("skillplan", *self.args, "--seed", str(seed))) if self.args else None
+        return shlex.join(("skillplan", *self.args, "--seed", str(seed))) if self.args else None
 
 
 def _seed_all(seed: int) -> None:
