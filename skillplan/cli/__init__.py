@@ -41,6 +41,7 @@ from skillplan.cli import plan_arm as _plan_arm  # noqa: E402, F401
 from skillplan.cli import plan_ball as _plan_ball  # noqa: E402, F401
 from skillplan.cli import plan_dubins as _plan_dubins  # noqa: E402, F401
 from skillplan.cli import plan_intercept as _plan_intercept  # noqa: E402, F401
+from skillplan.cli import reproduce as _reproduce  # noqa: E402, F401
 from skillplan.cli import solve as _solve  # noqa: E402, F401
 from skillplan.cli import train as _train  # noqa: E402, F401
 

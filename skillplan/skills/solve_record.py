@@ -52,7 +52,7 @@ def record_solve(result: SolveResult, path: str | Path) -> Path:
         )
         viz.log_box(rec, "scene/counter", [0.2, -0.8, -0.01], [1.8, 0.8, 0.0], static=True)
         colors = np.array(
-            [_POSE_COLORS.get(goal.pose_names[int(k)], (128, 128, 128)) for k in goal.labels]
+            [_POSE_COLORS.get(goal.pose_names[int(k)], (128, 128, 128)) for k in goal.components]
         )
         viz.log_points(rec, "goal/samples", _com(result, goal.samples), colors, 0.003, static=True)
         modes = goal.mixture.components.mode
@@ -107,8 +107,20 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
     for ax, (i, j), label in zip(axes, ((0, 1), (0, 2)), ("y (m)", "z (m)"), strict=True):
         for box in result.scene.boards():
             lo, hi = box.lower, box.upper
+            # a board that covers the view (top and shelves from above, walls from the
+            # side) is drawn as an outline, so the inside stays visible
+            covers = (
+                box.name.startswith(("top", "shelf")) if j == 1 else box.name.startswith("wall")
+            )
             ax.add_patch(
-                Rectangle((lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], color="tan", alpha=0.5)
+                Rectangle(
+                    (lo[i], lo[j]),
+                    hi[i] - lo[i],
+                    hi[j] - lo[j],
+                    facecolor="none" if covers else "tan",
+                    edgecolor="sienna",
+                    alpha=0.3 if covers else 0.6,
+                )
             )
         ax.scatter(gcom[:, i], gcom[:, j], s=2, c="tab:green", alpha=0.2, label="goal samples")
         for s, poses in enumerate(chain.poses):
