@@ -283,7 +283,14 @@ def train(
             "inputs": "initial pose through its height z and the gravity direction in the "
             "object frame (R^T e_z) only (SE(2)-invariant), push start and end poses in the "
             "object frame (position + 6D each), clearance of the push segment from the "
-            f"object's hull inflated by the pusher radius: {NUM_FEATURES} features, standardised",
+            f"object's hull inflated by the pusher radius: {NUM_FEATURES} features, standardised"
+            + (
+                "; taken in the canonical half of the object's mirror symmetry y -> -y, "
+                "the prediction mirrored back"
+                if model.mirror
+                else ""
+            ),
+            "mirror_equivariant": model.mirror,
             "outputs": "mixture over the pose change in the initial object frame, "
             "components Gaussian in the SE(3) tangent space at their mean"
             if spec.kind == "mdn"
