@@ -93,15 +93,13 @@ def record_solve(result: SolveResult, path: str | Path) -> Path:
 
 def plot_solve(result: SolveResult, path: str | Path) -> Path:
     """Top (x-y) and side (x-z) views: cabinet, goal samples, predicted particles, outcomes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
     from skillplan.io import atomic_write_bytes
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    fig = Figure(figsize=(12, 5))
+    axes = fig.subplots(1, 2)
     goal, chain = result.goal, result.plan.chain
     gcom = _com(result, goal.samples)
     for ax, (i, j), label in zip(axes, ((0, 1), (0, 2)), ("y (m)", "z (m)"), strict=True):
@@ -149,5 +147,4 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())

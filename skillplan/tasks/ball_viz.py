@@ -117,11 +117,8 @@ def plot(outcome: Outcome, config: Config, scene: Scene, path: str | Path) -> No
     or the point plans' mean paths, goal and fit ellipses at 1-3 sigma). Right: a
     zoom on the goal with every rollout's terminal position.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
     from matplotlib.patches import Ellipse
 
     def ellipses(ax: Axes, mean: Tensor, cov: Tensor, color: str, lw: float) -> None:
@@ -133,9 +130,8 @@ def plot(outcome: Outcome, config: Config, scene: Scene, path: str | Path) -> No
             ax.add_patch(Ellipse(centre, h, w, angle=angle, fill=False, color=color, lw=lw))
 
     xs, ys, var = amplifier_grid(config, scene)
-    fig, (ax, zoom) = plt.subplots(
-        1, 2, figsize=(10.5, 4.6), gridspec_kw={"width_ratios": [2.2, 1.0]}
-    )
+    fig = Figure(figsize=(10.5, 4.6))
+    ax, zoom = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2.2, 1.0]})
     ax.imshow(
         var.numpy(),
         extent=(xs[0].item(), xs[-1].item(), ys[0].item(), ys[-1].item()),
@@ -177,5 +173,4 @@ def plot(outcome: Outcome, config: Config, scene: Scene, path: str | Path) -> No
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=120)
-    plt.close(fig)
     atomic_write_bytes(path, buffer.getvalue())

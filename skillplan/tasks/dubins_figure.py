@@ -82,41 +82,36 @@ def plot_plan(
     report: dict[str, Any],
 ) -> None:
     """Write the plan as a PNG (matplotlib, Agg) to ``path``, atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
     from matplotlib.patches import Circle
 
     world = config.world
-    fig, ax = plt.subplots(figsize=(6.0, 6.0 * np.ptp(world.bounds[1]) / np.ptp(world.bounds[0])))
-    try:
-        for x, y, r in world.obstacles:
-            ax.add_patch(Circle((x, y), r, color="black"))
-        _draw_goal(ax, setup)
-        color = PURPLE if config.projection == "I" else ORANGE
-        means = trajectory.means[:, :2].numpy()
-        covs = trajectory.covariances[:, :2, :2].numpy()
-        for m, c in zip(means, covs, strict=True):
-            ax.plot(*_ellipse_xy(m, c, 2.0).T, color=color, linewidth=0.6, alpha=0.6)
-        ax.plot(*_ellipse_xy(means[-1], covs[-1], 2.0).T, color=color, linewidth=2.0)
-        points = trajectory.sigma_points[..., :2].reshape(-1, 2).numpy()
-        ax.plot(*points.T, ".", color=color, markersize=1.5, alpha=0.5)
-        ax.plot(*means.T, ":", color=color, linewidth=2.0)
-        ax.plot(*means[0], "o", color="red", markersize=8)
-        (x0, x1), (y0, y1) = world.bounds
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(y0, y1)
-        ax.set_aspect("equal")
-        ax.set_title(
-            f"{config.goal} goal, {config.projection}-projection, beta = {config.beta:g}, "
-            f"route {report['homotopy']}",
-            fontsize=9,
-        )
-        buffer = io.BytesIO()
-        fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
-    finally:
-        plt.close(fig)
+    fig = Figure(figsize=(6.0, 6.0 * np.ptp(world.bounds[1]) / np.ptp(world.bounds[0])))
+    ax = fig.subplots()
+    for x, y, r in world.obstacles:
+        ax.add_patch(Circle((x, y), r, color="black"))
+    _draw_goal(ax, setup)
+    color = PURPLE if config.projection == "I" else ORANGE
+    means = trajectory.means[:, :2].numpy()
+    covs = trajectory.covariances[:, :2, :2].numpy()
+    for m, c in zip(means, covs, strict=True):
+        ax.plot(*_ellipse_xy(m, c, 2.0).T, color=color, linewidth=0.6, alpha=0.6)
+    ax.plot(*_ellipse_xy(means[-1], covs[-1], 2.0).T, color=color, linewidth=2.0)
+    points = trajectory.sigma_points[..., :2].reshape(-1, 2).numpy()
+    ax.plot(*points.T, ".", color=color, markersize=1.5, alpha=0.5)
+    ax.plot(*means.T, ":", color=color, linewidth=2.0)
+    ax.plot(*means[0], "o", color="red", markersize=8)
+    (x0, x1), (y0, y1) = world.bounds
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_title(
+        f"{config.goal} goal, {config.projection}-projection, beta = {config.beta:g}, "
+        f"route {report['homotopy']}",
+        fontsize=9,
+    )
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
     atomic_write_bytes(path, buffer.getvalue())
 
 

@@ -83,10 +83,7 @@ def plot(episode: Episode, path: str | Path) -> None:
     """Write a PNG with a few frames of the closed loop, as the paper's Fig. 5."""
     import io
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle, Ellipse
 
@@ -104,7 +101,8 @@ def plot(episode: Episode, path: str | Path) -> None:
         centre = (float(mean[0]), float(mean[1]))
         return Ellipse(centre, h, w, angle=angle, fill=False, color=color, lw=1.2)
 
-    fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 3.8), squeeze=False)
+    fig = Figure(figsize=(3.2 * len(frames), 3.8))
+    axes = fig.subplots(1, len(frames), squeeze=False)
     for ax, k in zip(axes[0], frames, strict=True):
         for x, y, r in c.obstacles:
             ax.add_patch(Circle((x, y), r, color="0.25"))
@@ -137,5 +135,4 @@ def plot(episode: Episode, path: str | Path) -> None:
     fig.tight_layout(rect=(0, 0.08, 1, 1))
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110)
-    plt.close(fig)
     atomic_write_bytes(path, buffer.getvalue())
