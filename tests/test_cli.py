@@ -24,13 +24,17 @@ def test_help_and_version():
 
 
 def test_every_command_help_has_an_example():
+    invocations = [[], *([c.name or ""] for c in app.registered_commands)]
     for group in app.registered_groups:
-        for command in group.typer_instance.registered_commands:
-            result = runner.invoke(app, [group.name, command.name or "", "--help"])
-            assert result.exit_code == 0, result.output
-            assert "Example" in result.output, (
-                f"{group.name} {command.name} --help lacks an example"
-            )
+        invocations.append([group.name or ""])
+        invocations += [
+            [group.name or "", c.name or ""] for c in group.typer_instance.registered_commands
+        ]
+    for args in invocations:
+        result = runner.invoke(app, [*args, "--help"])
+        assert result.exit_code == 0, result.output
+        assert "Example" in result.output, f"skillplan {' '.join(args)} --help lacks an example"
+    assert len(invocations) > 10
 
 
 def test_bench_core_quick_writes_a_report(tmp_path):

@@ -29,7 +29,7 @@ def root(
 ) -> None:
     """Plan robot actions under uncertainty to goal distributions.
 
-    Example: skillplan bench core --quick
+    Example: skillplan solve --scene cabinet-dense --execute 50 --rerun solve.rrd
     """
 
 

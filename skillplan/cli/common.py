@@ -14,15 +14,19 @@ import typer
 
 from skillplan.io import atomic_write_json
 
-app = typer.Typer(
-    help="Plan robot actions under uncertainty to goal distributions.",
+app = typer.Typer(  # its help is the root callback's docstring (with an example)
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
 )
-plan_app = typer.Typer(help="Plan one of the paper's analytic tasks.", no_args_is_help=True)
+plan_app = typer.Typer(
+    help="Plan one of the paper's analytic tasks.\n\nExample: skillplan plan ball --objective kl",
+    no_args_is_help=True,
+)
 bench_app = typer.Typer(
-    help="Benchmarks (speed is measured here, never in tests).", no_args_is_help=True
+    help="Benchmarks (speed is measured here, never in tests).\n\n"
+    "Example: skillplan bench solve --json bench-solve.json",
+    no_args_is_help=True,
 )
 
 SeedOption = Annotated[int, typer.Option(help="Random seed (recorded in the report).")]
