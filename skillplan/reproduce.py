@@ -189,7 +189,7 @@ def _solve(quick: bool, model: Path) -> list[Run]:
     from skillplan.skills.solve import DEFAULT_MODEL, solve
 
     if quick:  # the settings of ``skillplan solve --reduced``
-        config = PlannerConfig(particles=16, eval_particles=64, samples=32, elites=6, iterations=2)
+        config = PlannerConfig.reduced()
     else:
         config = PlannerConfig()
     executions = 20 if quick else 50

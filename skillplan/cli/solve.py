@@ -101,15 +101,7 @@ def solve(
     if execute < 0:
         raise ValueError(f"--execute must be >= 0, got {execute}")
     if reduced:
-        config = PlannerConfig(
-            particles=16,
-            eval_particles=64,
-            samples=32,
-            elites=6,
-            iterations=2,
-            max_steps=max_steps,
-            accept=accept,
-        )
+        config = PlannerConfig.reduced(max_steps, accept)
     else:
         config = PlannerConfig(
             particles=particles,

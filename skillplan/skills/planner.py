@@ -15,7 +15,8 @@ over steps.
 CEM (App. D.2) searches ``[S, 5]`` within the training data's push ranges, for
 ``S = 1, 2, ..., max_steps``; the shortest plan whose predicted success (fraction
 of fresh particles ending inside the goal compartment) reaches ``accept`` is
-kept, otherwise the one with the highest predicted success.
+kept; if none does, the one with the highest predicted success (within 0.05 of
+each other, the one with the lower cost).
 
 The first push is laid out against the belief's mean pose (what the robot
 believes when it commits to the push) and applied to every particle; later
@@ -71,6 +72,19 @@ class PlannerConfig:
     prepush_weight: float = 1000.0
     path_weight: float = 1000.0
     object_weight: float = 1000.0
+
+    @classmethod
+    def reduced(cls, max_steps: int = 2, accept: float = 0.9) -> PlannerConfig:
+        """Tiny search settings for tests, notebooks and ``reproduce --quick``."""
+        return cls(
+            particles=16,
+            eval_particles=64,
+            samples=32,
+            elites=6,
+            iterations=2,
+            max_steps=max_steps,
+            accept=accept,
+        )
 
     def __post_init__(self) -> None:
         for name in ("particles", "eval_particles", "samples", "elites", "iterations"):
@@ -158,6 +172,13 @@ class SkillPlan:
                 params["end_world"] = self.chain.ends[0][0, 0].tolist()
             out.append({"skill": "push", "params": params})
         return out
+
+
+def _better(plan: SkillPlan, than: SkillPlan, tie: float = 0.05) -> bool:
+    """Higher predicted success wins; within ``tie`` of each other, the lower cost."""
+    if abs(plan.predicted_success - than.predicted_success) > tie:
+        return plan.predicted_success > than.predicted_success
+    return plan.cost < than.cost
 
 
 class SkillPlanner:
@@ -290,11 +311,11 @@ class SkillPlanner:
                     "history": history,
                 }
             )
-            if chosen is None or success > chosen.predicted_success:
-                chosen = plan
             if success >= self.config.accept:
                 chosen = plan
                 break
+            if chosen is None or _better(plan, chosen):
+                chosen = plan
         assert chosen is not None
         chosen.tried = tried
         chosen.wall_time_s = time.perf_counter() - start
