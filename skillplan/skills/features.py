@@ -11,7 +11,7 @@ third row of ``R``). The features are exactly SE(2)-invariant, so a planner may
 chain pushes from poses anywhere on the counter, outside the region where the
 data were collected.
 
-Features ``[..., 23]`` (:data:`NUM_FEATURES`):
+Features ``[..., 28]`` (:data:`NUM_FEATURES`):
 
 - ``z`` (1) and ``R^T e_z`` (3) of the initial pose;
 - push start position (3) and the 6D of its orientation (6), push end position
@@ -20,7 +20,9 @@ Features ``[..., 23]`` (:data:`NUM_FEATURES`):
 - the clearance (1) of the push segment from the object's hull inflated by the
   pusher radius (:func:`skillplan.skills.contact.segment_clearance`): negative
   where the swept pusher overlaps the object, so the sharp boundary between a
-  push that moves the object and one that misses it is one number's sign.
+  push that moves the object and one that misses it is one number's sign;
+- where the push line passes the object-frame origin (:func:`push_line`): offset (3),
+  lead (1) and length (1).
 
 **Mirror symmetry.** The bottle's collision hull, centre of mass and inertia are
 symmetric under the reflection ``y -> -y`` of its object frame (``S = diag(1, -1,
@@ -48,7 +50,15 @@ from torch import Tensor
 from skillplan.skills import se3
 from skillplan.skills.contact import segment_clearance
 
-__all__ = ["FEATURE_NAMES", "MIRROR_SIGNS", "NUM_FEATURES", "mirror_symmetric", "push_features"]
+__all__ = [
+    "FEATURE_FLOORS",
+    "FEATURE_NAMES",
+    "MIRROR_SIGNS",
+    "NUM_FEATURES",
+    "mirror_symmetric",
+    "push_features",
+    "push_line",
+]
 
 _POSE = ("x", "y", "z", "r00", "r01", "r10", "r11", "r20", "r21")
 FEATURE_NAMES = (
@@ -56,14 +66,24 @@ FEATURE_NAMES = (
     *(f"start_{k}" for k in _POSE),
     *(f"end_{k}" for k in _POSE),
     "clearance",
+    *("offset_x", "offset_y", "offset_z", "lead", "length"),
 )
 """Names of the features, in order (``up = R^T e_z``; ``rij``: 6D rotation entries)."""
 
 NUM_FEATURES = len(FEATURE_NAMES)
 
+_POSE_FLOORS = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1)
+FEATURE_FLOORS = (0.01, 0.1, 0.1, 0.1, *_POSE_FLOORS, *_POSE_FLOORS, 0.01, *(0.01,) * 5)
+"""Smallest standardisation scale of each feature: 1 cm for lengths, 0.1 for unit-vector
+and rotation entries. The collected initial poses rest exactly, so features such as the
+sideways tilt ``up_x`` have (numerically) zero spread in the data; scaled by that spread,
+the 0.3 degree tilt of a bottle that has just toppled in the simulator, or the tilt noise
+of a predicted pose a planner chains from, would enter the network as a 5- to 20-sigma
+input."""
+
 
 _MIRROR_POSE = (1.0, -1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0, -1.0)  # y, and 6D of S R S
-MIRROR_SIGNS = (1.0, 1.0, -1.0, 1.0, *_MIRROR_POSE, *_MIRROR_POSE, 1.0)
+MIRROR_SIGNS = (1.0, 1.0, -1.0, 1.0, *_MIRROR_POSE, *_MIRROR_POSE, 1.0, 1.0, -1.0, 1.0, 1.0, 1.0)
 """Sign of each feature under the object-frame reflection ``y -> -y``."""
 
 
@@ -74,10 +94,28 @@ def mirror_symmetric(planes: Tensor, tol: float = 1e-6) -> bool:
     return bool(gap.max() <= tol)
 
 
+def push_line(push: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Where the push line passes the object-frame origin (the bottom centre).
+
+    ``offset [..., 3]``: from the origin to the line's nearest point (for an upright
+    bottle pushed sideways, the push's lateral offset and height; for a lying one
+    pushed end-on, its offsets from the long axis); ``lead [..., 1]``: distance from
+    the start to that point along the push; ``length [..., 1]``. Whether a push
+    slides the object or slips off it turns on a centimetre of lateral offset, a
+    narrow feature to carve out of raw start and end coordinates.
+    """
+    a = push[..., :3]
+    d = push[..., 7:10] - a
+    length = d.norm(dim=-1, keepdim=True)
+    u = d / length.clamp_min(1e-9)
+    lead = -(a * u).sum(-1, keepdim=True)
+    return a + lead * u, lead, length
+
+
 def push_features(
     initial: Tensor, push: Tensor, planes: Tensor, mirror: bool = True
 ) -> tuple[Tensor, Tensor]:
-    """Input features ``[..., 23]`` in the canonical half, and where they were mirrored.
+    """Input features ``[..., 28]`` in the canonical half, and where they were mirrored.
 
     Args:
         initial: ``[..., 7]`` initial world pose of the object (position + xyzw).
@@ -87,7 +125,7 @@ def push_features(
         mirror: canonicalise by the reflection ``y -> -y`` (module docstring).
 
     Returns:
-        ``(features [..., 23], mirrored [...] bool)``.
+        ``(features [..., 28], mirrored [...] bool)``.
     """
     pos, rot = se3.pose_to_matrix(initial)
     parts = [pos[..., 2:3], rot[..., 2, :]]
@@ -95,7 +133,7 @@ def push_features(
         p, r = se3.pose_to_matrix(pose)
         parts += [p, se3.to_6d(r)]
     clearance = segment_clearance(planes, push[..., :3], push[..., 7:10])
-    x = torch.cat([*parts, clearance.unsqueeze(-1)], dim=-1)
+    x = torch.cat([*parts, clearance.unsqueeze(-1), *push_line(push)], dim=-1)
     if not mirror:
         return x, torch.zeros(x.shape[:-1], dtype=torch.bool, device=x.device)
     u = push[..., 7:10] - push[..., :3]

@@ -18,7 +18,12 @@ from torch import Tensor, nn
 
 from skillplan._validation import check_choice, check_event_vector, check_positive_int
 from skillplan.skills import se3
-from skillplan.skills.features import NUM_FEATURES, mirror_symmetric, push_features
+from skillplan.skills.features import (
+    FEATURE_FLOORS,
+    NUM_FEATURES,
+    mirror_symmetric,
+    push_features,
+)
 
 __all__ = [
     "IDENTITY_6D",
@@ -130,7 +135,7 @@ class SkillEffectModel(nn.Module):
 
     Buffers (saved in the checkpoint): ``hull_planes`` ``[F, 4]`` (the object's
     hull inflated by the pusher radius, for the clearance feature),
-    ``input_mean``/``input_std`` ``[23]`` and ``delta_scale`` ``[3]`` (train-set
+    ``input_mean``/``input_std`` ``[28]`` and ``delta_scale`` ``[3]`` (train-set
     std of the object-frame translation change), set by :meth:`fit_normalization`.
 
     The network works in the canonical half of the object's mirror symmetry
@@ -164,7 +169,7 @@ class SkillEffectModel(nn.Module):
         self.register_buffer("delta_scale", torch.ones(3))
 
     def features(self, initial: Tensor, push: Tensor) -> tuple[Tensor, Tensor]:
-        """Canonical input features ``[..., 23]`` and where they were mirrored ``[...]``.
+        """Canonical input features ``[..., 28]`` and where they were mirrored ``[...]``.
 
         From poses ``[..., 7]`` and pushes ``[..., 14]`` (:func:`push_features`).
         """
@@ -175,7 +180,7 @@ class SkillEffectModel(nn.Module):
         """Set input and output scales from training data ``[N, 7]``, ``[N, 14]``, ``[N, 7]``."""
         x, _ = self.features(initial, push)
         self.input_mean.copy_(x.mean(0))
-        self.input_std.copy_(x.std(0).clamp_min(1e-3))
+        self.input_std.copy_(torch.maximum(x.std(0), x.new_tensor(FEATURE_FLOORS)))
         dp, _ = se3.pose_delta(initial, final)
         self.delta_scale.copy_(dp.std(0).clamp_min(self.spec.min_translation_std))
 

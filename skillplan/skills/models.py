@@ -12,12 +12,13 @@ with ReLU); they differ in the output:
 - :class:`PointRegressor` (``kind="regressor"``): a point estimate, trained with
   position L2 plus rotation geodesic error (eq. L_reg).
 
-Input features (23, :mod:`skillplan.skills.features`): the initial pose only
+Input features (28, :mod:`skillplan.skills.features`): the initial pose only
 through its height and the gravity direction in the object frame (the outcome of
 a push on the flat counter cannot depend on the object's planar position or
-world yaw), the push start and end poses in the object frame, and the push
+world yaw), the push start and end poses in the object frame, the push
 segment's clearance from the object's hull (negative where the pusher touches
-it), standardised with train-set statistics stored in the checkpoint together
+it) and where the push line passes the object (offset, lead, length),
+standardised with train-set statistics stored in the checkpoint together
 with the hull planes. The pose change is expressed in the initial object frame
 (:func:`se3.pose_delta`).
 

@@ -8,15 +8,21 @@ particles give the cross-entropy of the goal mixture under the predicted termina
 distribution (the I-projection form, ``-1/P sum_i log p_goal(x_T^i)``). The
 costs of App. E.4 and the scene (:mod:`skillplan.skills.costs`) are added:
 
-``J = CE + w_pre * pre-push penetration + w_path * end-effector path penetration
-+ w_obj * predicted object penetration``, each averaged over particles and summed
-over steps.
+``J = CE + sum_t (w_off o_t^2 + w_h h_t^2) + w_pre * pre-push penetration
++ w_path * end-effector path penetration + w_obj * predicted object penetration``,
+penetrations averaged over particles and summed over steps. The running cost on
+the lateral offset and height fractions ``o_t, h_t`` of each push is a prior for
+central, low contacts: the model resolves the lateral offset to about 2 cm while
+the simulator's slide-or-slip boundary is sharper (measured on cabinet-tall and
+cabinet-dense: without it CEM settles on off-centre pushes the model cannot tell
+from central ones, which slip in the simulator).
 
 CEM (App. D.2) searches ``[S, 5]`` within the training data's push ranges, for
-``S = 1, 2, ..., max_steps``; the shortest plan whose predicted success (fraction
-of fresh particles ending inside the goal compartment) reaches ``accept`` is
-kept; if none does, the one with the highest predicted success (within 0.05 of
-each other, the one with the lower cost).
+``S = 1, 2, ..., max_steps``; of its best sample and its final mean, the one
+with the lower cost on fresh particles is that length's plan. The shortest plan
+whose predicted success (fraction of fresh particles ending inside the goal
+compartment) reaches ``accept`` is kept; if none does, the shortest whose
+predicted success is within ``tolerance`` of the best one.
 
 The first push is laid out against the belief's mean pose (what the robot
 believes when it commits to the push) and applied to every particle; later
@@ -54,8 +60,13 @@ class PlannerConfig:
         samples, elites, iterations: CEM's ``N``, ``K`` and ``I`` (App. D.2).
         max_steps: longest plan tried.
         accept: predicted success that stops the search at a shorter plan.
+        tolerance: if no plan length reaches ``accept``, the shortest plan whose
+            predicted success is within this of the best one is kept.
         init_std, min_std: CEM's initial and smallest standard deviation, as
             fractions of each push coordinate's range.
+        offset_weight, height_weight: running cost per push on the squared lateral
+            offset and height fractions (``theta[2]``, ``theta[1]``): a preference for
+            central, low contacts where the model cannot tell them apart.
         prepush_weight, path_weight, object_weight: weights (per metre of
             penetration) of the pre-push, end-effector path and object costs.
     """
@@ -67,8 +78,11 @@ class PlannerConfig:
     iterations: int = 10
     max_steps: int = 2
     accept: float = 0.9
+    tolerance: float = 0.05
     init_std: float = 0.5
     min_std: float = 0.01
+    offset_weight: float = 25.0
+    height_weight: float = 4.0
     prepush_weight: float = 1000.0
     path_weight: float = 1000.0
     object_weight: float = 1000.0
@@ -95,6 +109,8 @@ class PlannerConfig:
             raise ValueError("elites must not exceed samples")
         if not 0.0 <= self.accept <= 1.0:
             raise ValueError(f"accept must lie in [0, 1], got {self.accept}")
+        if not 0.0 <= self.tolerance <= 1.0:
+            raise ValueError(f"tolerance must lie in [0, 1], got {self.tolerance}")
         if not 0 < self.min_std <= self.init_std:
             raise ValueError("need 0 < min_std <= init_std")
 
@@ -174,11 +190,12 @@ class SkillPlan:
         return out
 
 
-def _better(plan: SkillPlan, than: SkillPlan, tie: float = 0.05) -> bool:
-    """Higher predicted success wins; within ``tie`` of each other, the lower cost."""
-    if abs(plan.predicted_success - than.predicted_success) > tie:
-        return plan.predicted_success > than.predicted_success
-    return plan.cost < than.cost
+def _shortest_good_enough(plans: list[SkillPlan], accept: float, tolerance: float) -> SkillPlan:
+    """The shortest plan predicted to succeed ``>= accept``, or else within ``tolerance``
+    of the best predicted success (``plans`` are ordered by length)."""
+    best = max(p.predicted_success for p in plans)
+    bar = min(accept, best - tolerance)
+    return next(p for p in plans if p.predicted_success >= bar)
 
 
 class SkillPlanner:
@@ -253,13 +270,17 @@ class SkillPlanner:
             out.ends.append(end)
         return out
 
-    def score(self, chain: Chain) -> tuple[Tensor, Tensor, Tensor]:
-        """``(cost [N], cross_entropy [N], predicted_success [N])`` of a chain."""
+    def score(self, chain: Chain, theta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``(cost [N], cross_entropy [N], predicted_success [N])`` of plans ``theta [N, S, 5]``."""
         c = self.config
         final = chain.poses[-1]
         cross_entropy = -self.goal_log_prob(final).mean(-1)
+        running = (
+            c.offset_weight * theta[..., 2].square() + c.height_weight * theta[..., 1].square()
+        )
         cost = (
             cross_entropy
+            + running.sum(-1)
             + c.prepush_weight * chain.prepush
             + c.path_weight * chain.path
             + c.object_weight * chain.collision
@@ -270,8 +291,14 @@ class SkillPlanner:
     # -- search ------------------------------------------------------------------------
     def search(
         self, steps: int, generator: torch.Generator, progress: Callable[[], None] | None = None
-    ) -> tuple[Tensor, list[float]]:
-        """CEM for an ``steps``-push plan; returns the best ``theta [S, 5]`` and its history."""
+    ) -> tuple[Tensor, Tensor, list[float]]:
+        """CEM for an ``steps``-push plan.
+
+        Returns the best sample seen and the final sampling mean (``theta [S, 5]``
+        each), and the best cost after each iteration. The best sample's cost is
+        optimistic (the lowest of many noisy estimates); the mean averages the
+        elites.
+        """
         c = self.config
         width = self.high - self.low
         mean = ((self.low + self.high) / 2).expand(steps, 5).clone()
@@ -280,7 +307,7 @@ class SkillPlanner:
         best, best_cost, history = mean, math.inf, []
         for _ in range(c.iterations):
             samples = cem_sample(mean, std, c.samples, generator, self.clip)
-            cost, _, _ = self.score(self.chain(samples, particles, generator))
+            cost, _, _ = self.score(self.chain(samples, particles, generator), samples)
             mean, std, elite = cem_refit(mean, std, samples, cost, c.elites)
             std = torch.maximum(std, c.min_std * width)
             if float(cost[elite[0]]) < best_cost:
@@ -288,20 +315,24 @@ class SkillPlanner:
             history.append(best_cost)
             if progress is not None:
                 progress()
-        return best, history
+        return best, self.clip(mean), history
 
     def solve(self, seed: int = 0, progress: Callable[[], None] | None = None) -> SkillPlan:
         """Plans of 1..``max_steps`` pushes; the shortest good enough one (module docstring)."""
         start = time.perf_counter()
         generator = torch.Generator().manual_seed(int(seed))
         tried: list[dict[str, Any]] = []
-        chosen: SkillPlan | None = None
+        plans: list[SkillPlan] = []
         for steps in range(1, self.config.max_steps + 1):
-            theta, history = self.search(steps, generator, progress)
+            best, mean, history = self.search(steps, generator, progress)
             check = self.particles(self.config.eval_particles, generator)
-            chain = self.chain(theta.unsqueeze(0), check, generator)
-            cost, ce, success = (float(v[0]) for v in self.score(chain))
-            plan = SkillPlan(theta, ce, success, cost, chain, seed=int(seed))
+            state = generator.get_state()
+            scored = []
+            for theta in (best, mean):  # fresh particles, the same draws for both
+                chain = self.chain(theta.unsqueeze(0), check, generator.set_state(state))
+                cost, ce, success = (float(v[0]) for v in self.score(chain, theta.unsqueeze(0)))
+                scored.append(SkillPlan(theta, ce, success, cost, chain, seed=int(seed)))
+            plans.append(min(scored, key=lambda p: p.cost))
             tried.append(
                 {
                     "steps": steps,
@@ -312,11 +343,8 @@ class SkillPlanner:
                 }
             )
             if success >= self.config.accept:
-                chosen = plan
                 break
-            if chosen is None or _better(plan, chosen):
-                chosen = plan
-        assert chosen is not None
+        chosen = _shortest_good_enough(plans, self.config.accept, self.config.tolerance)
         chosen.tried = tried
         chosen.wall_time_s = time.perf_counter() - start
         return chosen

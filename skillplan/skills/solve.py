@@ -80,9 +80,17 @@ def _box_tensors(scene: CabinetScene) -> tuple[Tensor, Tensor]:
     return centers, halves
 
 
+FLOOR_TOLERANCE = 0.01
+"""How far (m) below the compartment floor a hull vertex may be and still count as
+inside: the model's predicted poses carry millimetres of height noise (its scale
+floor is 2 mm), and half of the predicted resting poses would otherwise poke
+through the floor. A simulated bottle never does, so executions are unaffected."""
+
+
 def _containment(scene: CabinetScene, pushes: PushGeometry) -> Callable[[Tensor], Tensor]:
     room = scene.compartment()
-    lower = torch.as_tensor(room.lower, dtype=pushes.dtype)
+    lower = torch.as_tensor(room.lower, dtype=pushes.dtype).clone()
+    lower[2] -= FLOOR_TOLERANCE
     upper = torch.as_tensor(room.upper, dtype=pushes.dtype)
 
     def contains(poses: Tensor) -> Tensor:

@@ -55,7 +55,7 @@ def bench_solve(
                 x0 = planner.particles(p, gen)
 
                 def iteration() -> None:
-                    planner.score(planner.chain(theta, x0, gen))  # noqa: B023
+                    planner.score(planner.chain(theta, x0, gen), theta)  # noqa: B023
 
                 sec = _median(iteration, repeats)
                 rows.append(

@@ -54,6 +54,10 @@ class TrainConfig:
         batch_size: rows per Adam step.
         learning_rate, weight_decay: Adam (decoupled weight decay, AdamW).
         patience: stop after this many epochs without a better monitor loss.
+        lr_patience: halve the learning rate after this many epochs without a better
+            monitor loss (0: constant rate); the fine structure of the outcomes (a
+            push slides or slips off within a centimetre of lateral offset) is fitted
+            at the lower rates.
         monitor_fraction: share of the training pushes watched for early stopping.
         grad_clip: gradient norm clip.
         noop_weight: loss weight of the synthetic no-op rows (App. E.4) relative to
@@ -70,6 +74,7 @@ class TrainConfig:
     learning_rate: float = 1e-3
     weight_decay: float = 1e-4
     patience: int = 30
+    lr_patience: int = 0
     monitor_fraction: float = 0.1
     grad_clip: float = 10.0
     noop_weight: float = 1.0
@@ -81,6 +86,8 @@ class TrainConfig:
     high_from: float = 0.05
 
     def __post_init__(self) -> None:
+        if self.lr_patience < 0:
+            raise ValueError(f"lr_patience must be >= 0, got {self.lr_patience}")
         for name in ("epochs", "batch_size", "patience", "samples"):
             check_positive_int(name, getattr(self, name))
         for name in ("sim_repeats", "fresh_pushes"):
@@ -227,6 +234,11 @@ def train(
     opt = torch.optim.AdamW(
         model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
     )
+    schedule = (
+        torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=config.lr_patience)
+        if config.lr_patience > 0
+        else None
+    )
     best, best_state, best_epoch, history = math.inf, copy.deepcopy(model.state_dict()), 0, []
     bar = tqdm(range(1, config.epochs + 1), desc=f"train {spec.kind}", disable=not progress)
     for epoch in bar:
@@ -244,6 +256,8 @@ def train(
         model.eval()
         value = _batched_loss(model, monitor_d, config.noop_weight)
         history.append(value)
+        if schedule is not None:
+            schedule.step(value)
         bar.set_postfix(monitor=f"{value:.3f}", best=f"{min(best, value):.3f}")
         if value < best:
             best, best_epoch, best_state = value, epoch, copy.deepcopy(model.state_dict())

@@ -216,3 +216,38 @@ def test_mdn_is_equivariant_under_the_bottles_mirror_symmetry():
         torch.testing.assert_close(
             model.log_prob(m_initial, m_push, m_final), model.log_prob(initial, push, final)
         )
+
+
+def test_shipped_model_is_insensitive_to_a_small_tilt_of_the_initial_pose():
+    """A resting pose tilted by 0.5 degrees (a bottle that has just toppled, or a chained
+    prediction) gets nearly the same prediction: no feature is standardised by the
+    (numerically zero) spread of the exactly resting poses in the data."""
+    from skillplan.skills.checkpoint import load_model
+    from skillplan.skills.solve import DEFAULT_MODEL
+
+    model = load_model(DEFAULT_MODEL)
+    rng = np.random.default_rng(0)
+    pushes = [sample_push(push_seed(3, i), GEOMETRY, PushSampling(), 0.01) for i in range(200)]
+    initial = torch.tensor(np.stack([p.initial_pose for p in pushes]))
+    push = torch.tensor(np.stack([np.concatenate(p.object_frame()) for p in pushes]))
+    axis = np.c_[rng.normal(size=(200, 2)), np.zeros(200)]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    tilt = roma.rotvec_to_unitquat(torch.tensor(axis * np.deg2rad(0.5)))
+    tilted = torch.cat([initial[:, :3], roma.quat_product(tilt, initial[:, 3:])], -1)
+    # the push is the same in the world, so it is re-expressed in the tilted object frame
+    rot = roma.unitquat_to_rotmat(initial[:, 3:])
+    rot_t = roma.unitquat_to_rotmat(tilted[:, 3:])
+
+    def moved(p):
+        return (rot_t.mT @ (rot @ p.unsqueeze(-1))).squeeze(-1)
+
+    q_push = roma.quat_product(
+        roma.quat_conjugation(tilted[:, 3:]), roma.quat_product(initial[:, 3:], push[:, 3:7])
+    )
+    push_t = torch.cat([moved(push[:, :3]), q_push, moved(push[:, 7:10]), q_push], -1)
+    a = model.mixture(initial.float(), push.float())
+    b = model.mixture(tilted.float(), push_t.float())
+    heavy = a.weights > 0.2
+    shift = (a.loc - b.loc).norm(dim=-1)[heavy]
+    assert float(shift.quantile(0.9)) < 0.01  # metres
+    assert float((a.weights - b.weights).abs().quantile(0.9)) < 0.1

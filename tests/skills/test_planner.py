@@ -123,13 +123,21 @@ def test_prepush_cost_rejects_penetrating_starts(geometry, pushes):
         def sample(self, initial, push, generator):
             return initial.clone()
 
-    plan = planner(Still(), pushes, geometry, position_std=0.02, prepush_weight=1000.0)
+    plan = planner(
+        Still(),
+        pushes,
+        geometry,
+        position_std=0.02,
+        prepush_weight=1000.0,
+        offset_weight=0.0,
+        height_weight=0.0,
+    )
     particles = plan.particles(256, torch.Generator().manual_seed(0))
     theta = torch.tensor(
         [[[0.0, 0.1, 0.0, 0.01, 0.1]], [[0.0, 0.1, 0.0, 0.03, 0.1]]], dtype=torch.float64
     )
     chain = plan.chain(theta, particles, torch.Generator().manual_seed(0))
-    cost, ce, _ = plan.score(chain)
+    cost, ce, _ = plan.score(chain, theta)
     assert float(chain.prepush[0]) > 0.0 and float(chain.prepush[0]) > float(chain.prepush[1])
     torch.testing.assert_close(ce[0], ce[1])  # nothing moves: the goal term is equal
     torch.testing.assert_close(cost - ce, 1000.0 * chain.prepush)
