@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-__all__ = ["box_signed_distance", "object_penetration", "path_penetration"]
+__all__ = ["box_penetration", "box_signed_distance", "object_penetration", "path_penetration"]
 
 
 def box_signed_distance(points: Tensor, centers: Tensor, half_extents: Tensor) -> Tensor:
@@ -48,6 +48,15 @@ def path_penetration(
     return depth.amax(-1).clamp_min(0)
 
 
+def box_penetration(points: Tensor, centers: Tensor, half_extents: Tensor) -> Tensor:
+    """Depth ``[..., B]`` of points ``[..., 3]`` inside axis-aligned boxes ``[B, 3]`` (0 outside).
+
+    Equal to ``relu(-box_signed_distance)`` at a fraction of its cost: the distance
+    to the nearest face, without the outside distance.
+    """
+    return (half_extents - (points.unsqueeze(-2) - centers).abs()).amin(-1).clamp_min(0)
+
+
 def object_penetration(vertices: Tensor, centers: Tensor, half_extents: Tensor) -> Tensor:
     """Deepest penetration ``[...]`` of an object's hull vertices ``[..., V, 3]`` into the scene.
 
@@ -57,6 +66,5 @@ def object_penetration(vertices: Tensor, centers: Tensor, half_extents: Tensor) 
     """
     depth = -vertices[..., 2]
     if centers.shape[0] > 0:
-        boxes = -box_signed_distance(vertices, centers, half_extents).amin(-1)
-        depth = torch.maximum(depth, boxes)
+        depth = torch.maximum(depth, box_penetration(vertices, centers, half_extents).amax(-1))
     return depth.amax(-1).clamp_min(0)

@@ -9,7 +9,12 @@ from scipy.spatial import ConvexHull
 
 from skillplan.skills._poses import ee_quaternion, to_object_frame
 from skillplan.skills.bottle import BottleGeometry
-from skillplan.skills.costs import box_signed_distance, object_penetration, path_penetration
+from skillplan.skills.costs import (
+    box_penetration,
+    box_signed_distance,
+    object_penetration,
+    path_penetration,
+)
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.sampling import PushSampling, _Frame, _place, _segment
 
@@ -122,6 +127,8 @@ def test_box_signed_distance_closed_form():
     )
     got = box_signed_distance(torch.from_numpy(p), centers[:1], halves[:1])[:, 0]
     np.testing.assert_allclose(got.numpy(), want, atol=1e-7)
+    depth = box_penetration(torch.from_numpy(p), centers[:1], halves[:1])[:, 0]
+    np.testing.assert_allclose(depth.numpy(), np.maximum(-want, 0.0), atol=1e-12)
 
 
 def test_path_and_object_penetration():
