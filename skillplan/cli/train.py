@@ -46,13 +46,13 @@ def train(
 
     Examples:
 
-      skillplan train --data /tmp/push-10k --model mdn --components 2
+      skillplan train --data /tmp/push-40k --model mdn --components 2
       --config training/mdn2.toml --out data/models/push-mdn2.safetensors
 
-      skillplan train --data /tmp/push-10k --model mdn --components 1
+      skillplan train --data /tmp/push-40k --model mdn --components 1
       --config training/mdn1.toml --out /tmp/mdn1.safetensors --json mdn1.json
 
-      skillplan train --data /tmp/push-10k --model regressor
+      skillplan train --data /tmp/push-40k --model regressor
       --config training/regressor.toml --out /tmp/reg.safetensors --force
     """
     from skillplan.cli.common import seed_everything
