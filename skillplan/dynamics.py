@@ -1,0 +1,58 @@
+"""Discrete-time dynamics with additive Gaussian process noise (paper eq. 20e)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from skillplan._validation import check_finite
+
+__all__ = ["Dynamics", "LinearDynamics"]
+
+
+class Dynamics:
+    """Discrete-time dynamics ``x_{t+1} = f(x_t, u_t) + w_t``, ``w_t ~ N(0, R(x_t, u_t))``.
+
+    Subclasses implement :meth:`__call__` (noise-free, batched ``[..., n]``,
+    ``[..., m]`` -> ``[..., n]``) and optionally :meth:`process_noise`
+    (state-dependent allowed). :meth:`sample_step` draws the stochastic step.
+    """
+
+    state_dim: int
+    action_dim: int
+
+    def __call__(self, x: Tensor, u: Tensor) -> Tensor:
+        raise NotImplementedError
+
+    def process_noise(self, x: Tensor, u: Tensor) -> Tensor | None:
+        """Covariance ``R(x, u)`` ``[..., n, n]``, or ``None`` for noise-free dynamics."""
+        return None
+
+    def sample_step(self, x: Tensor, u: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """One stochastic step ``f(x, u) + chol(R(x, u)) eps``, ``[..., n]``."""
+        nxt = self(x, u)
+        cov = self.process_noise(x, u)
+        if cov is None:
+            return nxt
+        eps = torch.randn(nxt.shape, generator=generator, dtype=nxt.dtype, device=nxt.device)
+        return nxt + (torch.linalg.cholesky(cov) @ eps.unsqueeze(-1)).squeeze(-1)
+
+
+class LinearDynamics(Dynamics):
+    """``x' = A x + B u + w``, ``w ~ N(0, noise)`` (tests, benchmarks, double integrators)."""
+
+    def __init__(self, A: Tensor, B: Tensor, noise: Tensor | None = None) -> None:
+        check_finite("A", A)
+        check_finite("B", B)
+        if A.dim() != 2 or A.shape[0] != A.shape[1] or B.dim() != 2 or B.shape[0] != A.shape[0]:
+            raise ValueError(
+                f"A must be [n, n] and B [n, m], got {tuple(A.shape)}, {tuple(B.shape)}"
+            )
+        self.A, self.B, self.noise = A, B, noise
+        self.state_dim, self.action_dim = B.shape
+
+    def __call__(self, x: Tensor, u: Tensor) -> Tensor:
+        return x @ self.A.mT + u @ self.B.mT
+
+    def process_noise(self, x: Tensor, u: Tensor) -> Tensor | None:
+        return None if self.noise is None else self.noise.expand(*x.shape, x.shape[-1])
