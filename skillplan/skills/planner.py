@@ -19,10 +19,11 @@ from central ones, which slip in the simulator).
 
 CEM (App. D.2) searches ``[S, 5]`` within the training data's push ranges, for
 ``S = 1, 2, ..., max_steps``; of its best sample and its final mean, the one
-with the lower cost on fresh particles is that length's plan. The shortest plan
+with the lower cost on fresh particles is refined by a coordinate search on common
+random numbers and scored again on fresh particles: that length's plan. The shortest plan
 whose predicted success (fraction of fresh particles ending inside the goal
-compartment) reaches ``accept`` is kept; if none does, the shortest whose
-predicted success is within ``tolerance`` of the best one.
+compartment) reaches ``accept`` is kept; if none does, the shortest whose cost is
+within ``tolerance`` of the lowest ("the shortest plan whose cost is good enough").
 
 The first push is laid out against the belief's mean pose (what the robot
 believes when it commits to the push) and applied to every particle; later
@@ -61,7 +62,8 @@ class PlannerConfig:
         max_steps: longest plan tried.
         accept: predicted success that stops the search at a shorter plan.
         tolerance: if no plan length reaches ``accept``, the shortest plan whose
-            predicted success is within this of the best one is kept.
+            cost is within this (nats) of the lowest is kept.
+        refine_rounds: rounds of coordinate search after CEM (:meth:`SkillPlanner.refine`).
         init_std, min_std: CEM's initial and smallest standard deviation, as
             fractions of each push coordinate's range.
         offset_weight, height_weight: running cost per push on the squared lateral
@@ -78,7 +80,8 @@ class PlannerConfig:
     iterations: int = 10
     max_steps: int = 2
     accept: float = 0.9
-    tolerance: float = 0.05
+    tolerance: float = 0.5
+    refine_rounds: int = 4
     init_std: float = 0.5
     min_std: float = 0.01
     offset_weight: float = 25.0
@@ -105,12 +108,14 @@ class PlannerConfig:
             check_positive_int(name, getattr(self, name))
         if not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps!r}")
+        if not isinstance(self.refine_rounds, int) or self.refine_rounds < 0:
+            raise ValueError(f"refine_rounds must be >= 0, got {self.refine_rounds!r}")
         if self.elites > self.samples:
             raise ValueError("elites must not exceed samples")
         if not 0.0 <= self.accept <= 1.0:
             raise ValueError(f"accept must lie in [0, 1], got {self.accept}")
-        if not 0.0 <= self.tolerance <= 1.0:
-            raise ValueError(f"tolerance must lie in [0, 1], got {self.tolerance}")
+        if not self.tolerance >= 0.0:
+            raise ValueError(f"tolerance must be >= 0, got {self.tolerance}")
         if not 0 < self.min_std <= self.init_std:
             raise ValueError("need 0 < min_std <= init_std")
 
@@ -190,12 +195,20 @@ class SkillPlan:
         return out
 
 
+def _fork(generator: torch.Generator) -> Tensor:
+    """The state of a new generator seeded from ``generator`` (an independent stream)."""
+    seed = int(torch.randint(2**62, (1,), generator=generator))
+    return torch.Generator().manual_seed(seed).get_state()
+
+
 def _shortest_good_enough(plans: list[SkillPlan], accept: float, tolerance: float) -> SkillPlan:
-    """The shortest plan predicted to succeed ``>= accept``, or else within ``tolerance``
-    of the best predicted success (``plans`` are ordered by length)."""
-    best = max(p.predicted_success for p in plans)
-    bar = min(accept, best - tolerance)
-    return next(p for p in plans if p.predicted_success >= bar)
+    """The shortest plan predicted to succeed ``>= accept``, or else the shortest whose
+    cost is within ``tolerance`` of the lowest (``plans`` are ordered by length)."""
+    for plan in plans:
+        if plan.predicted_success >= accept:
+            return plan
+    bar = min(p.cost for p in plans) + tolerance
+    return next(p for p in plans if p.cost <= bar)
 
 
 class SkillPlanner:
@@ -317,34 +330,77 @@ class SkillPlanner:
                 progress()
         return best, self.clip(mean), history
 
+    def evaluate(
+        self, theta: Tensor, particles: Tensor, draws: torch.Tensor, seed: int = 0
+    ) -> SkillPlan:
+        """Score one plan ``theta [S, 5]`` on ``particles [P, 7]`` with the model draws of
+        the generator state ``draws`` (the same state gives the same draws: common
+        random numbers, so two plans are compared on equal terms)."""
+        generator = torch.Generator().set_state(draws)
+        chain = self.chain(theta.unsqueeze(0), particles, generator)
+        cost, ce, success = (float(v[0]) for v in self.score(chain, theta.unsqueeze(0)))
+        return SkillPlan(theta, ce, success, cost, chain, seed=int(seed))
+
+    def refine(self, plan: SkillPlan, particles: Tensor, draws: Tensor, rounds: int) -> SkillPlan:
+        """Coordinate search about ``plan.theta`` on common random numbers.
+
+        Each round tries every coordinate of every push one step up and down (a
+        tenth of its range at first, halved after a round without improvement) and
+        keeps what lowers the cost. CEM's noisy ranking leaves its plans short of the
+        data's bounds (e.g. a slide's travel 3 cm under the longest push the model
+        predicts best); this closes such gaps.
+        """
+        step = 0.1 * (self.high - self.low)
+        best = plan
+        for _ in range(rounds):
+            improved = False
+            for s in range(best.theta.shape[0]):
+                for k in range(best.theta.shape[1]):
+                    for sign in (1.0, -1.0):
+                        theta = best.theta.clone()
+                        theta[s, k] += sign * step[k]
+                        theta = self.clip(theta)
+                        if torch.equal(theta, best.theta):
+                            continue
+                        candidate = self.evaluate(theta, particles, draws, plan.seed)
+                        if candidate.cost < best.cost:
+                            best, improved = candidate, True
+            if not improved:
+                step = step / 2
+        return best
+
     def solve(self, seed: int = 0, progress: Callable[[], None] | None = None) -> SkillPlan:
         """Plans of 1..``max_steps`` pushes; the shortest good enough one (module docstring)."""
         start = time.perf_counter()
+        c = self.config
         generator = torch.Generator().manual_seed(int(seed))
         tried: list[dict[str, Any]] = []
         plans: list[SkillPlan] = []
-        for steps in range(1, self.config.max_steps + 1):
+        for steps in range(1, c.max_steps + 1):
             best, mean, history = self.search(steps, generator, progress)
-            check = self.particles(self.config.eval_particles, generator)
-            state = generator.get_state()
-            scored = []
-            for theta in (best, mean):  # fresh particles, the same draws for both
-                chain = self.chain(theta.unsqueeze(0), check, generator.set_state(state))
-                cost, ce, success = (float(v[0]) for v in self.score(chain, theta.unsqueeze(0)))
-                scored.append(SkillPlan(theta, ce, success, cost, chain, seed=int(seed)))
-            plans.append(min(scored, key=lambda p: p.cost))
+            tune = self.particles(c.eval_particles, generator)
+            draws = _fork(generator)
+            plan = min(
+                (self.evaluate(theta, tune, draws, seed) for theta in (best, mean)),
+                key=lambda p: p.cost,
+            )
+            plan = self.refine(plan, tune, draws, c.refine_rounds)
+            # the plan was chosen on these particles and draws: report it on fresh ones
+            check = self.particles(c.eval_particles, generator)
+            plan = self.evaluate(plan.theta, check, _fork(generator), seed)
+            plans.append(plan)
             tried.append(
                 {
                     "steps": steps,
-                    "cost": cost,
-                    "cross_entropy": ce,
-                    "predicted_success": success,
+                    "cost": plan.cost,
+                    "cross_entropy": plan.cross_entropy,
+                    "predicted_success": plan.predicted_success,
                     "history": history,
                 }
             )
-            if success >= self.config.accept:
+            if plan.predicted_success >= c.accept:
                 break
-        chosen = _shortest_good_enough(plans, self.config.accept, self.config.tolerance)
+        chosen = _shortest_good_enough(plans, c.accept, c.tolerance)
         chosen.tried = tried
         chosen.wall_time_s = time.perf_counter() - start
         return chosen

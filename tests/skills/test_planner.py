@@ -170,3 +170,20 @@ def test_cem_finds_the_push_length_of_a_known_goal(geometry, pushes):
     assert abs(yaw) < 0.15
     assert 0.5 * (clearance + travel) * np.cos(yaw) == pytest.approx(d, abs=0.01)
     assert result.predicted_success > 0.9 and result.num_steps == 1
+
+
+def test_refine_moves_a_plan_to_the_bound_its_goal_needs(geometry, pushes):
+    """A goal beyond the stub's longest slide: the best plan pushes as far as the data
+    allows; the coordinate search gets there from a plan 10 cm short, never raising cost."""
+    high = pushes.bounds()[1]
+    plan = planner(Slide(0.5, 0.002), pushes, geometry, position_std=1e-9, goal_x=1.2)
+    particles = plan.particles(64, torch.Generator().manual_seed(0))
+    draws = torch.Generator().manual_seed(1).get_state()
+    start = torch.tensor([[0.0, 0.1, 0.0, 0.02, float(high[4]) - 0.1]], dtype=torch.float64)
+    before = plan.evaluate(start, particles, draws)
+    after = plan.refine(before, particles, draws, rounds=4)
+    assert after.cost < before.cost
+    assert float(after.theta[0, 4]) == pytest.approx(float(high[4]))
+    assert float(after.theta[0, 3]) > 0.02  # a longer clearance lengthens the push too
+    again = plan.evaluate(after.theta, particles, draws)
+    assert again.cost == after.cost  # common random numbers: the same draws, the same cost
