@@ -120,7 +120,7 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
                     alpha=0.3 if covers else 0.6,
                 )
             )
-        ax.scatter(gcom[:, i], gcom[:, j], s=2, c="tab:green", alpha=0.2, label="goal samples")
+        ax.scatter(gcom[:, i], gcom[:, j], s=2, c="tab:gray", alpha=0.2, label="goal samples")
         for s, poses in enumerate(chain.poses):
             c = _com(result, poses[0])
             ax.scatter(c[:, i], c[:, j], s=4, alpha=0.5, label=f"predicted, step {s}")
