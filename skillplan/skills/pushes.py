@@ -28,27 +28,17 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import roma
 import torch
 from torch import Tensor
 
 from skillplan.skills.bottle import BottleGeometry
+from skillplan.skills.contact import hull_planes
 from skillplan.skills.sampling import PushSampling
 
 __all__ = ["THETA_NAMES", "PushGeometry"]
 
 THETA_NAMES = ("yaw", "height", "offset", "clearance", "travel")
-
-
-def _hull_planes(geometry: BottleGeometry) -> tuple[Tensor, Tensor]:
-    """Unique outward facet planes ``n . x <= d`` of the convex hull (object frame)."""
-    v = geometry.hull_vertices[geometry.hull_faces]  # [F, 3, 3]
-    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    d = np.einsum("fi,fi->f", n, v[:, 0])
-    planes = np.unique(np.round(np.c_[n, d], 9), axis=0)
-    return torch.from_numpy(planes[:, :3]), torch.from_numpy(planes[:, 3])
 
 
 def ee_quaternion(yaw: Tensor) -> Tensor:
@@ -82,8 +72,8 @@ class PushGeometry:
         self.dtype = dtype
         self.hull = torch.as_tensor(geometry.hull_vertices, dtype=dtype)  # [V, 3]
         self.com = torch.as_tensor(geometry.center_mass, dtype=dtype)  # [3]
-        normals, offsets = _hull_planes(geometry)
-        self.normals, self.offsets = normals.to(dtype), offsets.to(dtype)  # [F, 3], [F]
+        planes = torch.as_tensor(hull_planes(geometry), dtype=dtype)
+        self.normals, self.offsets = planes[:, :3], planes[:, 3]  # [F, 3], [F]
 
     def bounds(self) -> tuple[Tensor, Tensor]:
         """Box bounds ``(low [5], high [5])`` of ``theta`` (the data's ranges)."""
