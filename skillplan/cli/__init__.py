@@ -35,7 +35,6 @@ def root(
 
 # Command modules register themselves on import (keep this list to working commands).
 from skillplan.cli import bench as _bench  # noqa: E402, F401
-from skillplan.cli import bench_solve as _bench_solve  # noqa: E402, F401
 from skillplan.cli import collect as _collect  # noqa: E402, F401
 from skillplan.cli import plan_arm as _plan_arm  # noqa: E402, F401
 from skillplan.cli import plan_ball as _plan_ball  # noqa: E402, F401
