@@ -190,6 +190,8 @@ def solve(
     with torch.inference_mode():
         plan = setup.planner(config).solve(seed, tick)
     plan_time = time.perf_counter() - start
+    if not math.isfinite(plan.cost):
+        raise RuntimeError(f"the planner found no finite-cost plan for {cabinet.name}")
     executions: list[Execution] = []
     if execute > 0:
         tick = progress("execute", execute) if progress else None
@@ -231,6 +233,4 @@ def solve(
         report["executed_success_rate"] = float(np.mean([e.success for e in executions]))
         report["executed_settled_rate"] = float(np.mean([e.settled for e in executions]))
     report["wall_time_s"] = time.perf_counter() - start
-    if not math.isfinite(plan.cost):
-        raise RuntimeError(f"the planner found no finite-cost plan for {cabinet.name}")
     return SolveResult(report, cabinet, setup.geometry, goal, plan, executions, setup.pushes)
