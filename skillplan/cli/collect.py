@@ -33,6 +33,10 @@ def collect(
     ] = "ee",
     noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = 5,
     shard_size: Annotated[int, typer.Option(help="Pushes per shard.")] = 200,
+    focus: Annotated[
+        float,
+        typer.Option(help="Fraction of pushes aimed at the middle of a face (0 to 1)."),
+    ] = 0.0,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
@@ -49,18 +53,23 @@ def collect(
       skillplan collect --out data/push-kuka --pushes 2000 --pusher kuka --workers 2
 
       skillplan collect --out data/push-sample --pushes 300 --shard-size 25 --rerun pushes.rrd
+
+      skillplan collect --out data/push-60k --pushes 60000 --shard-size 250 --focus 0.3333
     """
+    from dataclasses import replace
+
     from skillplan.skills.collect import CollectSpec
     from skillplan.skills.collect import collect as run_collect
     from skillplan.skills.scene import SceneConfig
 
     seed_everything(seed)
+    scene = SceneConfig(pusher=pusher)
     spec = CollectSpec(
         pushes=pushes,
         seed=seed,
         noops=noops,
         shard_size=shard_size,
-        scene=SceneConfig(pusher=pusher),
+        scene=replace(scene, sampling=replace(scene.sampling, focus=focus)),
     )
     report = run_collect(out, spec, workers=workers, resume=resume, progress=progress)
     if rerun is not None:

@@ -104,6 +104,10 @@ class CollectSpec:
         """Everything that fixes the dataset's content (hashed into the fingerprint)."""
         from skillplan.skills.bottle import BottleGeometry
 
+        scene = asdict(self.scene)
+        if scene["sampling"]["focus"] == 0:  # as before focusing existed: same fingerprints
+            for key in _FOCUS_KEYS:
+                del scene["sampling"][key]
         return {
             "schema_version": SCHEMA_VERSION,
             "generator": GENERATOR,
@@ -112,9 +116,12 @@ class CollectSpec:
             "noops_per_push": self.noops,
             "shard_size": self.shard_size,
             "val_every": self.val_every,
-            "scene": asdict(self.scene),
+            "scene": scene,
             "bottle_mesh_sha256": BottleGeometry.build(self.scene.bottle).digest,
         }
+
+
+_FOCUS_KEYS = ("focus", "focus_angle_deg", "focus_offset")
 
 
 def fingerprint(spec: CollectSpec) -> str:

@@ -33,6 +33,7 @@ __all__ = [
     "PushSampling",
     "draw_noop_candidate",
     "object_frame_at",
+    "principal_yaws",
     "push_from_object_frame",
     "push_seed",
     "randomized_push",
@@ -70,6 +71,14 @@ class PushSampling:
         noop_radius, noop_height: the wide no-op proposal (App. E.4) starts the
             end effector uniformly within this planar radius of the object and up
             to this height.
+        focus: fraction of pushes aimed at the middle of a face: the object's yaw
+            is turned so that the push runs within ``focus_angle_deg`` of one of its
+            principal horizontal axes (either sign), at a lateral offset within
+            ``focus_offset`` times its half-width. Whether a push slides the object
+            or slips off it turns on about a centimetre of offset and a few degrees
+            of direction (planned slides live there); uniform pushes put about one
+            in a thousand rows in that region.
+        focus_angle_deg, focus_offset: the focused pushes' spread (see ``focus``).
     """
 
     region_low: tuple[float, float] = (0.62, -0.12)
@@ -91,6 +100,9 @@ class PushSampling:
     noise_speed: float = 0.1
     noop_radius: float = 0.3
     noop_height: float = 0.3
+    focus: float = 0.0
+    focus_angle_deg: float = 10.0
+    focus_offset: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("clearance", "travel", "counter_friction", "pusher_friction"):
@@ -103,6 +115,10 @@ class PushSampling:
             raise ValueError("speed and acceleration must be positive")
         if not 0 <= self.noise_speed < 1:
             raise ValueError("noise_speed must lie in [0, 1)")
+        if not 0 <= self.focus <= 1:
+            raise ValueError(f"focus must lie in [0, 1], got {self.focus}")
+        if not (0 <= self.focus_angle_deg <= 90 and 0 <= self.focus_offset <= 1):
+            raise ValueError("need 0 <= focus_angle_deg <= 90 and 0 <= focus_offset <= 1")
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,17 +208,62 @@ def _segment(
 
 
 def _draw_push(
-    rng: np.random.Generator, frame: _Frame, s: PushSampling, radius: float
+    rng: np.random.Generator,
+    frame: _Frame,
+    s: PushSampling,
+    radius: float,
+    yaw: float | None = None,
+    lateral: float | None = None,
 ) -> tuple[float, float, float, float, float]:
-    """(yaw, height, lateral offset, clearance, travel) from the nominal push distribution."""
-    yaw = rng.uniform(-1.0, 1.0) * np.deg2rad(s.direction_range_deg)
+    """(yaw, height, lateral offset, clearance, travel) from the nominal push distribution.
+
+    ``yaw`` (if given) was drawn already; ``lateral`` replaces ``lateral_overshoot``.
+    """
+    if yaw is None:
+        yaw = rng.uniform(-1.0, 1.0) * np.deg2rad(s.direction_range_deg)
     lo = radius + s.height_margin
     hi = max(lo, s.height_overshoot * frame.top)
     height = lo + (hi - lo) * rng.uniform() ** s.height_power
     n = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
     half_width = float(np.abs(frame.rel @ n).max()) + radius
-    offset = rng.uniform(-1.0, 1.0) * s.lateral_overshoot * half_width
+    spread = s.lateral_overshoot if lateral is None else lateral
+    offset = rng.uniform(-1.0, 1.0) * spread * half_width
     return yaw, height, offset, rng.uniform(*s.clearance), rng.uniform(*s.travel)
+
+
+def principal_yaws(geometry: BottleGeometry, resting: int) -> NDArray[np.float64]:
+    """World yaws ``[4]`` of the principal horizontal axes (both signs) of the object
+    resting in pose ``resting`` at yaw 0: the eigenvectors of its hull's horizontal
+    second moments (for the upright bottle the normals of its broad and narrow faces;
+    lying, its long axis and across it)."""
+    rot = quat_to_matrix(geometry.poses[resting].quaternion)
+    xy = (geometry.hull_vertices @ rot.T)[:, :2]
+    _, vectors = np.linalg.eigh(np.cov(xy.T))
+    first = [float(np.arctan2(v[1], v[0])) for v in vectors.T]
+    return np.array([*first, *(a + np.pi for a in first)])
+
+
+def _draw_pose_and_push(
+    rng: np.random.Generator, geometry: BottleGeometry, s: PushSampling, radius: float
+) -> tuple[int, NDArray[np.float64], _Frame, tuple[float, float, float, float, float]]:
+    """Resting pose index, world pose, its frame and the push parameters of one push.
+
+    With ``focus > 0`` one more uniform decides whether the push is focused (see
+    :class:`PushSampling`); with ``focus == 0`` the draws are those of datasets
+    collected before focusing existed, so their pushes replay from their seeds.
+    """
+    resting = int(rng.integers(len(geometry.poses)))
+    xy = rng.uniform(s.region_low, s.region_high)
+    if s.focus > 0 and rng.uniform() < s.focus:
+        yaw = rng.uniform(-1.0, 1.0) * np.deg2rad(s.direction_range_deg)
+        axis = principal_yaws(geometry, resting)[rng.integers(4)]
+        turn = rng.uniform(-1.0, 1.0) * np.deg2rad(s.focus_angle_deg)
+        pose = _place(geometry, resting, xy, float(yaw - axis - turn))
+        frame = _Frame.at(geometry, pose)
+        return resting, pose, frame, _draw_push(rng, frame, s, radius, yaw, s.focus_offset)
+    pose = _place(geometry, resting, xy, rng.uniform(-np.pi, np.pi))
+    frame = _Frame.at(geometry, pose)
+    return resting, pose, frame, _draw_push(rng, frame, s, radius)
 
 
 def object_frame_at(geometry: BottleGeometry, pose: NDArray[np.float64]) -> _Frame:
@@ -339,11 +400,8 @@ def sample_push(
     """
     s = sampling
     rng = np.random.default_rng(seed)
-    resting = int(rng.integers(len(geometry.poses)))
-    xy = rng.uniform(s.region_low, s.region_high)
-    pose = _place(geometry, resting, xy, rng.uniform(-np.pi, np.pi))
-    frame = _Frame.at(geometry, pose)
-    yaw, height, offset, clearance, travel = _draw_push(rng, frame, s, pusher_radius)
+    resting, pose, frame, drawn = _draw_pose_and_push(rng, geometry, s, pusher_radius)
+    yaw, height, offset, clearance, travel = drawn
     start, end = _segment(frame, yaw, height, offset, clearance, travel, pusher_radius)
     if execution is not None:
         rng = np.random.default_rng([int(seed), 3, int(execution)])

@@ -22,7 +22,10 @@ from skillplan.skills.bottle import (
     make_bottle_mesh,
     resting_poses,
 )
+from skillplan.skills.collect import CollectSpec, fingerprint
 from skillplan.skills.sampling import (
+    PushSampling,
+    principal_yaws,
     push_from_object_frame,
     push_seed,
     randomized_push,
@@ -217,6 +220,60 @@ def test_push_replays_bit_for_bit_whatever_ran_before():
         with PushScene(cfg) as fresh:
             alone = fresh.execute(s)
         assert np.array_equal(alone.final_pose, r.final_pose) and alone.steps == r.steps
+
+
+def _face_alignment(sample, geometry):
+    """(angle to the nearest principal axis, |lateral offset| / half-width) of a push."""
+    rot = quat_to_matrix(sample.initial_pose[3:])
+    rest = quat_to_matrix(geometry.poses[sample.resting].quaternion)
+    d = sample.end - sample.start
+    push_yaw = np.arctan2(d[1], d[0])
+    body_yaw = np.arctan2((rot @ np.linalg.inv(rest))[1, 0], (rot @ np.linalg.inv(rest))[0, 0])
+    axes = principal_yaws(geometry, sample.resting) + body_yaw
+    angle = np.abs((push_yaw - axes + np.pi) % (2 * np.pi) - np.pi).min()
+    center = sample.initial_pose[:3] + rot @ geometry.center_mass
+    n = np.array([-np.sin(push_yaw), np.cos(push_yaw), 0.0])
+    half_width = np.abs((geometry.hull_vertices - geometry.center_mass) @ rot.T @ n).max() + 0.01
+    return angle, abs((sample.start - center) @ n) / half_width
+
+
+def test_principal_axes_of_the_upright_bottle_are_its_faces():
+    g = BottleGeometry.build()
+    yaws = principal_yaws(g, 0)  # mirror symmetric in y: the axes are x and y exactly
+    assert np.allclose(np.sin(2 * yaws), 0.0, atol=1e-9)
+
+
+def test_focused_pushes_aim_at_the_middle_of_a_face():
+    g = BottleGeometry.build()
+    focused = PushSampling(focus=1.0, focus_angle_deg=10.0, focus_offset=0.3)
+    aligned = [
+        _face_alignment(sample_push(push_seed(3, i), g, focused, 0.01), g) for i in range(300)
+    ]
+    angle, offset = np.array(aligned).T
+    assert angle.max() <= np.radians(10.0) + 1e-9 and offset.max() <= 0.3 + 1e-9
+    assert angle.max() > np.radians(8.0) and offset.max() > 0.25  # and fill the band
+    # half focused: about half + the uniform pushes that happen to fall in the band
+    mixed = PushSampling(focus=0.5)
+    hits = [
+        a <= np.radians(10.0) + 1e-9 and o <= 0.3 + 1e-9
+        for a, o in (
+            _face_alignment(sample_push(push_seed(4, i), g, mixed, 0.01), g) for i in range(400)
+        )
+    ]
+    uniform = (4 * 20 / 360) * (0.3 / 1.2)  # chance a uniform push is in the band
+    expected = 0.5 + 0.5 * uniform
+    assert abs(np.mean(hits) - expected) < 4 * np.sqrt(expected * (1 - expected) / 400)
+
+
+def test_unfocused_datasets_keep_their_fingerprints():
+    spec = CollectSpec(pushes=40000, shard_size=250, noops=5, seed=0)
+    assert "focus" not in spec.identity()["scene"]["sampling"]
+    # the shipped model's dataset (data/models/push-mdn2.json, collected before focusing existed)
+    assert fingerprint(spec) == "f37f2a30b5625fbece7c24157e2465b686a9a18798138868f1bd2d6951b801e0"
+    scene = SceneConfig(sampling=PushSampling(focus=0.25))
+    assert fingerprint(CollectSpec(pushes=40000, shard_size=250, noops=5, scene=scene)) != (
+        fingerprint(spec)
+    )
 
 
 def test_push_profile_is_a_trapezoid():
