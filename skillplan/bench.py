@@ -29,21 +29,34 @@ from skillplan.solvers import MPPI
 
 
 class DragPointMass(Dynamics):
-    """6-D planar point mass (p, v, a) with quadratic drag: a smooth nonlinear test system."""
+    """6-D planar point mass (p, v, a) with quadratic drag: a smooth nonlinear test system.
+
+    ``a' = u - drag |v| v``, ``v' = v + dt a'``, ``p' = p + dt v``; written per component
+    into one output in the input's memory layout (``batch_last``), so it is as fast on
+    the unscented rollout's batch-last sigma points as on a contiguous batch.
+    """
 
     state_dim, action_dim = 6, 2
+    batch_last = True
 
     def __init__(self, dt: float = 0.05, drag: float = 0.3, noise: float = 1e-4) -> None:
         self.dt, self.drag, self.noise = dt, drag, noise
+        self._noise: dict[tuple[torch.dtype, torch.device], Tensor] = {}
 
     def __call__(self, x: Tensor, u: Tensor) -> Tensor:
-        p, v = x[..., 0:2], x[..., 2:4]
-        a = u - self.drag * v * v.norm(dim=-1, keepdim=True)
-        return torch.cat([p + self.dt * v, v + self.dt * a, a], -1)
+        out = torch.empty_like(x)
+        v = x[..., 2:4]
+        speed = torch.hypot(x[..., 2], x[..., 3]).unsqueeze_(-1)
+        a = torch.add(u, v * speed, alpha=-self.drag, out=out[..., 4:6])
+        torch.add(x[..., 0:2], v, alpha=self.dt, out=out[..., 0:2])
+        torch.add(v, a, alpha=self.dt, out=out[..., 2:4])
+        return out
 
     def process_noise(self, x: Tensor, u: Tensor) -> Tensor:
-        eye = torch.eye(6, dtype=x.dtype, device=x.device)
-        return (self.noise * eye).expand(*x.shape, 6)
+        key = (x.dtype, x.device)
+        if key not in self._noise:
+            self._noise[key] = self.noise * torch.eye(6, dtype=x.dtype, device=x.device)
+        return self._noise[key].expand(*x.shape, 6)
 
 
 def _median_times(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:

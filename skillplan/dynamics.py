@@ -16,10 +16,17 @@ class Dynamics:
     Subclasses implement :meth:`__call__` (noise-free, batched ``[..., n]``,
     ``[..., m]`` -> ``[..., n]``) and optionally :meth:`process_noise`
     (state-dependent allowed). :meth:`sample_step` draws the stochastic step.
+
+    ``batch_last``: set ``True`` when :meth:`__call__` is fast on inputs whose batch
+    dimensions are innermost in memory (it works per state component, ``x[..., i]``,
+    and reduces over nothing, e.g. ``torch.hypot(x[..., 2], x[..., 3])`` rather than
+    ``x[..., 2:4].norm(dim=-1)``); large unscented rollouts then run their batch-last
+    kernel. Any dynamics give the same results either way; only speed differs.
     """
 
     state_dim: int
     action_dim: int
+    batch_last: bool = False
 
     def __call__(self, x: Tensor, u: Tensor) -> Tensor:
         raise NotImplementedError

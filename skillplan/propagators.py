@@ -7,6 +7,7 @@ protocol that :func:`skillplan.propagation.rollout` drives.
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import torch
@@ -16,7 +17,11 @@ from skillplan.beliefs import GaussianBelief
 from skillplan.distributions import Gaussian
 from skillplan.dynamics import Dynamics
 
-__all__ = ["MeanOnly", "Propagator", "UnscentedTransform", "robust_cholesky"]
+__all__ = ["BATCH_LAST_MIN", "MeanOnly", "Propagator", "UnscentedTransform", "robust_cholesky"]
+
+BATCH_LAST_MIN = 64
+"""Batch size from which :meth:`UnscentedTransform.rollout_moments` runs the batch-last
+kernel for dynamics that declare ``batch_last`` (below it, per-op overhead dominates)."""
 
 
 def robust_cholesky(cov: Tensor) -> Tensor:
@@ -141,10 +146,22 @@ class UnscentedTransform:
         Without autograd, each step writes into buffers allocated once (step-major, laid
         out as LAPACK reads and writes them) and the Cholesky errors are checked once at
         the end; if any step needed jitter, the rollout reruns step by step with
-        :func:`robust_cholesky`.
+        :func:`robust_cholesky`. Dynamics that declare ``batch_last``, in batches of at
+        least :data:`BATCH_LAST_MIN`, run the batch-last kernel instead (same moments;
+        means and factors then come back as views of ``[T + 1, n, (n,) N]`` storage).
         """
         if torch.is_grad_enabled():
             return _stepwise(self, mean, scale_tril, actions, dynamics)
+        if getattr(dynamics, "batch_last", False) and math.prod(mean.shape[:-1]) >= BATCH_LAST_MIN:
+            moments = _batch_last_rollout(self.beta, mean, scale_tril, actions, dynamics)
+        else:
+            moments = self._buffered_rollout(mean, scale_tril, actions, dynamics)
+        return _stepwise(self, mean, scale_tril, actions, dynamics) if moments is None else moments
+
+    def _buffered_rollout(
+        self, mean: Tensor, scale_tril: Tensor, actions: Tensor, dynamics: Dynamics
+    ) -> tuple[Tensor, Tensor] | None:
+        """:meth:`rollout_moments` without autograd; ``None`` if a step needs jitter."""
         T, n, batch = actions.shape[-2], mean.shape[-1], mean.shape[:-1]
         means = mean.new_empty(T + 1, *batch, n)
         trils = mean.new_empty(T + 1, *batch, n, n).mT  # trils[t]: batched column-major
@@ -161,7 +178,7 @@ class UnscentedTransform:
             _centred_moments(moved, w, noise, gram_in, means[t + 1], cov)
             torch.linalg.cholesky_ex(cov, out=(trils[t + 1], info[t]))
         if bool(info.any()):
-            return _stepwise(self, mean, scale_tril, actions, dynamics)
+            return None
         return means.movedim(0, -2), trils.movedim(0, -3)
 
     def step(self, belief: Gaussian, action: Tensor, dynamics: Dynamics) -> GaussianBelief:
@@ -233,6 +250,81 @@ class MeanOnly:
             steps.append(dynamics(steps[-1], action))
         means = torch.stack(steps).movedim(0, -2)
         return means, scale_tril.unsqueeze(-3).expand(*means.shape, means.shape[-1])
+
+
+def _batch_last_rollout(
+    beta: float, mean: Tensor, scale_tril: Tensor, actions: Tensor, dynamics: Dynamics
+) -> tuple[Tensor, Tensor] | None:
+    """The unscented rollout with the batch innermost in memory (no autograd).
+
+    Every buffer is ``[..., N]``-contiguous over the ``N`` flattened batch entries, so
+    each tensor op runs over long contiguous runs: sigma points ``[n, P, N]`` (handed
+    to the dynamics as a ``[..., P, n]`` view), moment sums ``sum_p d_jp d_kp`` per
+    column ``k`` of the lower triangle, and a right-looking Cholesky written as a loop
+    over the ``n`` columns, each op batched over ``N``. Same moments as
+    :func:`_centred_moments`; returns ``None`` where a pivot is not positive (LAPACK's
+    failure test), so the caller can rerun with jitter.
+    """
+    T, n, batch = actions.shape[-2], mean.shape[-1], mean.shape[:-1]
+    N, P, w = math.prod(batch), 2 * n + 1, 0.5 / beta**2
+    acts = actions.reshape(N, T, actions.shape[-1]).permute(1, 2, 0).contiguous()  # [T, m, N]
+    means = mean.new_empty(T + 1, n, N)
+    trils = mean.new_empty(T + 1, n, n, N)
+    sigma, d = mean.new_empty(n, P, N), mean.new_empty(n, P - 1, N)
+    sums = mean.new_zeros(n, n, N)  # lower triangle: sum_p d_p d_p^T; upper stays 0
+    work = mean.new_empty(n, n, N)  # noise + w * sums, factorised in place
+    L = mean.new_zeros(n, n, N)  # the step's factor; upper stays 0
+    prod, pivot, dsum = mean.new_empty(n, P - 1, N), mean.new_empty(N), mean.new_empty(n, N)
+    means[0] = mean.reshape(N, n).T
+    L.copy_(scale_tril.reshape(N, n, n).permute(1, 2, 0))
+    trils[0] = L
+    # [..., P, n], [T + 1, ..., n] and [T, ..., m] views the dynamics see
+    x = sigma.permute(2, 1, 0).unflatten(0, batch)
+    states = means.mT.unflatten(1, batch)
+    controls = acts.mT.unflatten(1, batch)
+    points = controls.unsqueeze(-2)
+    centre, plus, minus = sigma[:, 0], sigma[:, 1 : n + 1], sigma[:, n + 1 :]
+    columns = [(d[k:], d[k], prod[: n - k], sums[k:, k]) for k in range(n)]
+    factor = [(work[k, k], work[k:, k], L[k:, k]) for k in range(n)]
+    trailing = [
+        (work[k + 1 :, k + 1 :], L[k + 1 :, k, None], L[None, k + 1 :, k]) for k in range(n - 1)
+    ]
+    for t in range(T):
+        mu = means[t]
+        centre.copy_(mu)
+        mu_ = mu.unsqueeze(1)
+        torch.add(mu_, L, alpha=beta, out=plus)
+        torch.sub(mu_, L, alpha=beta, out=minus)
+        y = _flat(dynamics(x, points[t]), (*batch, P, n)).permute(2, 1, 0)  # [n, P, N]
+        noise = dynamics.process_noise(states[t], controls[t])
+        torch.sub(y[:, 1:], y[:, :1], out=d)
+        torch.add(y[:, 0], torch.sum(d, 1, out=dsum), alpha=w, out=means[t + 1])
+        for dk, d_k, pk, sk in columns:
+            torch.sum(torch.mul(dk, d_k, out=pk), 1, out=sk)
+        if noise is None:
+            torch.mul(sums, w, out=work)
+        else:
+            noise = _flat(noise, (*batch, n, n)).permute(1, 2, 0)  # [n, n, N]
+            torch.add(noise, sums, alpha=w, out=work)
+        for k, (a_kk, a_k, l_k) in enumerate(factor):
+            torch.mul(a_k, torch.rsqrt(a_kk, out=pivot), out=l_k)
+            if k < n - 1:
+                rest, col, row = trailing[k]
+                torch.addcmul(rest, col, row, value=-1, out=rest)
+        trils[t + 1] = L
+    if not bool((trils.diagonal(dim1=1, dim2=2) > 0).all()):
+        return None
+    return (
+        means.permute(2, 0, 1).unflatten(0, batch),
+        trils.permute(3, 0, 1, 2).unflatten(0, batch),
+    )
+
+
+def _flat(value: Tensor, shape: tuple[int, ...]) -> Tensor:
+    """``value`` broadcast to ``shape = [..., a, b]`` and seen as ``[N, a, b]``."""
+    if value.shape != shape:
+        value = torch.broadcast_to(value, shape)
+    return value if value.dim() == 3 else value.reshape(-1, *shape[-2:])
 
 
 def _stepwise(

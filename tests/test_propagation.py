@@ -268,3 +268,147 @@ def test_bad_inputs_raise():
         rollout(GaussianBelief(torch.zeros(2), torch.eye(2)), torch.full((3, 2), math.nan), Polar())
     with pytest.raises(ValueError, match="positive diagonal"):
         GaussianBelief(torch.zeros(2), -torch.eye(2))
+
+
+class NoisyPolar(Polar):
+    """Polar with state- and action-dependent process noise, marked ``batch_last``."""
+
+    batch_last = True
+
+    def process_noise(self, x, u):
+        var = 1e-3 + 1e-2 * x.pow(2).sum(-1) + 1e-3 * u.pow(2).sum(-1)
+        off = 0.3 * var * torch.tanh(x[..., 0])
+        return torch.stack([torch.stack([var, off], -1), torch.stack([off, 2 * var], -1)], -2)
+
+
+def _spy_batch_last(monkeypatch):
+    import skillplan.propagators as propagators
+
+    calls = []
+    kernel = propagators._batch_last_rollout
+
+    def spy(*args):
+        out = kernel(*args)
+        calls.append(out is not None)
+        return out
+
+    monkeypatch.setattr(propagators, "_batch_last_rollout", spy)
+    return calls
+
+
+@pytest.mark.parametrize("beta", [0.5, 2.0])
+@pytest.mark.parametrize("batch", [(64,), (8, 9)])
+def test_batch_last_kernel_matches_the_stepwise_path(beta, batch, monkeypatch):
+    """Large batches of ``batch_last`` dynamics run the batch-last kernel: same beliefs
+    as ``propagate`` one step at a time (LAPACK Cholesky), within 1e-10 relative."""
+    calls = _spy_batch_last(monkeypatch)
+    ut, dyn = UnscentedTransform(beta), NoisyPolar()
+    g = torch.Generator().manual_seed(11)
+    belief = GaussianBelief.from_covariance(torch.tensor([1.0, 0.3], dtype=D), spd(2, 6, 0.02))
+    actions = 0.2 * torch.randn(*batch, 9, 2, dtype=D, generator=g)
+    with torch.no_grad():
+        fast = rollout(belief, actions, dyn, ut)
+    assert calls == [True]
+    slow = rollout(belief, actions.clone().requires_grad_(), dyn, ut)
+    assert fast.means.shape == (*batch, 10, 2) and fast.scale_trils.shape == (*batch, 10, 2, 2)
+    for name in ("means", "scale_trils", "sigma_points"):
+        expected = getattr(slow, name).detach()
+        torch.testing.assert_close(getattr(fast, name), expected, rtol=1e-10, atol=1e-13)
+    assert bool((fast.scale_trils.triu(1) == 0).all())
+
+
+def test_batch_last_kernel_matches_filterpy_on_one_step(monkeypatch):
+    """One batch-last step against filterpy's unscented transform, sample by sample
+    (the centring term as in the single-step filterpy test above)."""
+    calls = _spy_batch_last(monkeypatch)
+    beta, n = 2.0, 2
+    g = torch.Generator().manual_seed(12)
+    mean = torch.tensor([1.0, 0.4], dtype=D)
+    cov = torch.tensor([[0.02, 0.005], [0.005, 0.05]], dtype=D)
+    actions = 0.3 * torch.randn(70, 1, 2, dtype=D, generator=g)
+    dyn = NoisyPolar()
+    with torch.no_grad():
+        out = rollout(
+            GaussianBelief.from_covariance(mean, cov), actions, dyn, UnscentedTransform(2)
+        )
+    assert calls == [True]
+    pts = JulierSigmaPoints(n, kappa=beta**2 - n)
+    sigmas = torch.tensor(pts.sigma_points(mean.numpy(), cov.numpy()))
+    for b in range(0, 70, 7):
+        u = actions[b, 0]
+        moved = dyn(sigmas, u).numpy()
+        noise = dyn.process_noise(mean, u).numpy()
+        ref_mean, ref_cov = unscented_transform(moved, pts.Wm, pts.Wc, noise)
+        shift = ref_mean - moved[0]
+        got = out.covariances[b, 1].numpy()
+        np.testing.assert_allclose(out.means[b, 1].numpy(), ref_mean, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(got, ref_cov + np.outer(shift, shift), rtol=1e-10, atol=1e-15)
+
+
+class BatchLastHold(Hold):
+    batch_last = True
+
+
+def test_batch_last_kernel_on_held_state_adds_the_noise_each_step(monkeypatch):
+    """``S_t = S_0 + t R`` with dynamics that return the very sigma-point view they got
+    and an unbatched ``R`` (broadcast by the kernel)."""
+    calls = _spy_batch_last(monkeypatch)
+    S0, R = spd(2, 8, 0.1), spd(2, 9, 0.01)
+    belief = GaussianBelief.from_covariance(torch.tensor([0.5, -1.0], dtype=D), S0)
+    with torch.no_grad():
+        traj = rollout(belief, torch.zeros(80, 5, 2, dtype=D), BatchLastHold(R))
+    assert calls == [True]
+    for t in range(6):
+        torch.testing.assert_close(traj.means[:, t], belief.mean.expand(80, 2))
+        torch.testing.assert_close(traj.covariances[:, t], (S0 + t * R).expand(80, 2, 2))
+
+
+class BatchLastLinear(LinearDynamics):
+    batch_last = True
+
+
+def test_batch_last_kernel_falls_back_to_jitter_on_a_singular_covariance(monkeypatch):
+    """A dropped state dimension makes a pivot zero: the kernel reports it and the
+    rollout reruns step by step with jitter, as the LAPACK path does."""
+    calls = _spy_batch_last(monkeypatch)
+    A = torch.diag(torch.tensor([1.0, 0.0], dtype=D))
+    dyn = BatchLastLinear(A, torch.eye(2, dtype=D))
+    belief = GaussianBelief.from_covariance(torch.zeros(2, dtype=D), 0.1 * torch.eye(2, dtype=D))
+    actions = torch.randn(70, 4, 2, dtype=D, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        fast = rollout(belief, actions, dyn)
+    assert calls == [False]  # the kernel ran and found the singular pivot
+    slow = rollout(belief, actions.clone().requires_grad_(), dyn)
+    torch.testing.assert_close(fast.scale_trils, slow.scale_trils.detach())
+    variance = fast.covariances[:, 1:, 1, 1]
+    assert bool((variance > 0).all()) and bool((variance < 1e-8).all())  # jitter only
+
+
+def test_batch_last_needs_the_flag_and_a_large_batch(monkeypatch):
+    calls = _spy_batch_last(monkeypatch)
+    belief = GaussianBelief.from_covariance(torch.tensor([1.0, 0.3], dtype=D), spd(2, 6, 0.02))
+    with torch.no_grad():
+        rollout(belief, torch.zeros(100, 3, 2, dtype=D), Polar())  # not batch_last
+        rollout(belief, torch.zeros(10, 3, 2, dtype=D), NoisyPolar())  # small batch
+    assert calls == []
+
+
+def test_drag_point_mass_matches_its_equations_in_either_layout():
+    """The benchmark system (per-component arithmetic) against ``a' = u - c |v| v``,
+    ``v' = v + dt a'``, ``p' = p + dt v`` written with ``norm``, on contiguous and
+    batch-last inputs."""
+    from skillplan.bench import DragPointMass
+
+    dyn = DragPointMass()
+    g = torch.Generator().manual_seed(5)
+    x = torch.randn(6, 13, 40, dtype=D, generator=g).permute(2, 1, 0)  # batch-last view
+    u = torch.randn(40, 1, 2, dtype=D, generator=g)
+    p, v = x[..., 0:2], x[..., 2:4]
+    a = u - dyn.drag * v * v.norm(dim=-1, keepdim=True)
+    expected = torch.cat([p + dyn.dt * v, v + dyn.dt * a, a], -1)
+    for inp in (x, x.contiguous()):
+        out = dyn(inp, u)
+        assert out.stride() == inp.stride()
+        torch.testing.assert_close(out, expected, rtol=1e-14, atol=1e-15)
+    noise = dyn.process_noise(x[:, 0], u[:, 0])
+    torch.testing.assert_close(noise, 1e-4 * torch.eye(6, dtype=D).expand(40, 6, 6))
