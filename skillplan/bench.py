@@ -25,6 +25,7 @@ from skillplan.propagation import (
     UnscentedTransform,
     rollout,
 )
+from skillplan.propagators import BATCH_LAST_MIN
 from skillplan.solvers import MPPI
 
 
@@ -77,7 +78,11 @@ def bench_unscented_rollout(
 
     The loop runs the very same ``rollout`` on one sequence at a time (same
     arithmetic, batch size 1); ``loop_samples`` limits how many it runs (the
-    per-sequence time is then scaled to ``B``, and the report says so).
+    per-sequence time is then scaled to ``B``, and the report says so). From
+    ``B = BATCH_LAST_MIN`` on, the batched call runs the batch-last kernel
+    (``DragPointMass`` declares ``batch_last``) and each loop call the batch-1 LAPACK
+    path, each the faster at its size (``batched_kernel`` in the report);
+    ``max_abs_difference`` compares their final means.
     """
     gen = torch.Generator().manual_seed(seed)
     dyn = DragPointMass()
@@ -103,6 +108,7 @@ def bench_unscented_rollout(
         "batched_s": batched_s,
         "loop_s": loop_s,
         "loop_sequences_timed": n_loop,
+        "batched_kernel": "batch-last" if batch >= BATCH_LAST_MIN else "lapack",
         "speedup": loop_s / batched_s,
         "max_abs_difference": max_diff,
     }

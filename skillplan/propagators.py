@@ -312,7 +312,7 @@ def _batch_last_rollout(
                 rest, col, row = trailing[k]
                 torch.addcmul(rest, col, row, value=-1, out=rest)
         trils[t + 1] = L
-    if not bool((trils.diagonal(dim1=1, dim2=2) > 0).all()):
+    if not bool(trils.diagonal(dim1=1, dim2=2).mT.amin() > 0):  # amin propagates NaN
         return None
     return (
         means.permute(2, 0, 1).unflatten(0, batch),

@@ -412,3 +412,22 @@ def test_drag_point_mass_matches_its_equations_in_either_layout():
         torch.testing.assert_close(out, expected, rtol=1e-14, atol=1e-15)
     noise = dyn.process_noise(x[:, 0], u[:, 0])
     torch.testing.assert_close(noise, 1e-4 * torch.eye(6, dtype=D).expand(40, 6, 6))
+
+
+class NaNAfterTwo(NoisyPolar):
+    """NoisyPolar whose next state is NaN where ``x_0 > 2`` and ``u_0 > 0.9``."""
+
+    def __call__(self, x, u):
+        y = super().__call__(x, u)
+        return torch.where((x[..., :1] > 2) & (u[..., :1] > 0.9), torch.nan, y)
+
+
+def test_batch_last_kernel_reports_nan_dynamics(monkeypatch):
+    """A NaN in one sample's dynamics fails its pivot; the stepwise rerun names it."""
+    calls = _spy_batch_last(monkeypatch)
+    belief = GaussianBelief.from_covariance(torch.tensor([2.5, 0.0], dtype=D), spd(2, 6, 0.01))
+    actions = torch.zeros(70, 3, 2, dtype=D)
+    actions[40, 1, 0] = 1.0
+    with torch.no_grad(), pytest.raises(ValueError, match="NaN"):
+        rollout(belief, actions, NaNAfterTwo())
+    assert calls == [False]
