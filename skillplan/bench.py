@@ -48,7 +48,7 @@ class DragPointMass(Dynamics):
         out = torch.empty_like(x)
         v = x[..., 2:4]
         speed = torch.hypot(x[..., 2], x[..., 3]).unsqueeze_(-1)
-        a = torch.add(u, v * speed, alpha=-self.drag, out=out[..., 4:6])
+        a = torch.addcmul(u, v, speed, value=-self.drag, out=out[..., 4:6])
         torch.add(x[..., 0:2], v, alpha=self.dt, out=out[..., 0:2])
         torch.add(v, a, alpha=self.dt, out=out[..., 2:4])
         return out
