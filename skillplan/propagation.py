@@ -40,7 +40,8 @@ class BeliefTrajectory:
     Attributes:
         means: ``[..., T + 1, n]``.
         scale_trils: ``[..., T + 1, n, n]``. Rollouts may return both as strided views
-            (stored step by step, a fixed factor broadcast): read them, don't write.
+            (stored step by step, batch innermost, a fixed factor broadcast): read
+            them, don't write.
         propagator: what placed the sigma points; they are recomputed from the
             stored beliefs on first use (one batched call over all steps), so
             rollouts that never look at them do not pay for storing them.
