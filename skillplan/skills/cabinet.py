@@ -28,6 +28,8 @@ optional, unknown keys and tables are errors; lengths in metres)::
     compartment = 0          # 0 = counter-level (between the counter and the first shelf)
     samples = 3000           # perturbed samples per stable pose
     position_std = [0.08, 0.12]   # planar perturbation std (x, y) about the floor centre
+    yaw_deg = 0.0            # optional: mean yaw of the perturbations (default: the
+                             # object's yaw_deg, i.e. oriented as the object stands now)
     yaw_std_deg = 40.0
     seed = 0
     min_samples = 50         # optional: a pose needs this many kept samples for a component
@@ -100,6 +102,7 @@ class CabinetScene:
     goal_min_samples: int = 50
     goal_height_std: float = 1e-3
     goal_tilt_std: float = float(np.deg2rad(1.0))
+    goal_yaw: float = 0.0
 
     def __post_init__(self) -> None:
         sizes = {"width": self.width, "depth": self.depth, "height": self.height}
@@ -276,6 +279,7 @@ _SCHEMA: dict[str, dict[str, tuple[type, bool]]] = {
         "compartment": (int, True),
         "samples": (int, True),
         "position_std": (list, True),
+        "yaw_deg": (float, False),
         "yaw_std_deg": (float, True),
         "seed": (int, True),
         "min_samples": (int, False),
@@ -361,6 +365,7 @@ def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> Cabinet
         goal_samples=goal["samples"],
         goal_position_std=np.asarray(goal["position_std"], dtype=np.float64),
         goal_yaw_std=float(np.deg2rad(goal["yaw_std_deg"])),
+        goal_yaw=float(np.deg2rad(goal.get("yaw_deg", obj["yaw_deg"]))),
         goal_seed=goal["seed"],
         **extra,
     )

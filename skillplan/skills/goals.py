@@ -122,9 +122,11 @@ def perturbed_poses(
     """Steps 1-2: ``samples`` planar perturbations of every stable pose on the compartment floor.
 
     The centre of mass sits at ``floor centre + (dx, dy)`` with ``(dx, dy) ~
-    N(0, diag(goal_position_std^2))``; the orientation is ``R_z(dyaw) * q_rest``
-    with ``dyaw ~ N(0, goal_yaw_std^2)``; the origin rests at the pose's resting
-    height above the floor.
+    N(0, diag(goal_position_std^2))``; the orientation is ``R_z(yaw) * q_rest``
+    with ``yaw ~ N(goal_yaw, goal_yaw_std^2)``; the origin rests at the pose's resting
+    height above the floor. The paper perturbs the stable poses about yaw 0; the
+    scenes centre them on the object's own yaw (``goal_yaw``, by default the
+    initial one), so the goal does not reward turning the object on the way in.
 
     Returns:
         ``(poses [P * samples, 7], resting index [P * samples])``, pose-major.
@@ -135,7 +137,7 @@ def perturbed_poses(
     d = rng.standard_normal((k, n, 3)) * np.r_[scene.goal_position_std, scene.goal_yaw_std]
     rest_q = np.stack([p.quaternion for p in geometry.poses])  # [P, 4]
     heights = np.array([p.height for p in geometry.poses])  # [P]
-    half = d[..., 2] / 2
+    half = (scene.goal_yaw + d[..., 2]) / 2
     yaw_q = np.stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)], -1)
     quat = _quat_multiply(yaw_q, rest_q[:, None, :])  # [P, n, 4]
     com = np.einsum("pnij,j->pni", quat_matrices(quat), geometry.center_mass)

@@ -217,10 +217,13 @@ def test_log_prob_high_on_kept_low_on_upright_in_dense(dense, geometry):
     upright[0, :2] -= torch.from_numpy(geometry.center_mass[:2])
     low = float(goal.mixture.log_prob(upright))
     assert low < float(torch.quantile(kept, 0.01)) - 100
-    # a lying pose at the compartment centre is likely (close to the kept samples' median)
+    # a lying pose at the compartment centre, at the goal's mean yaw, is likely (close to
+    # the kept samples' median)
     rest = geometry.poses[1]
-    com = Rotation.from_quat(rest.quaternion).apply(geometry.center_mass)
-    lying = torch.tensor([[*(room.center[:2] - com[:2]), rest.height, *rest.quaternion]])
+    turn = Rotation.from_euler("z", scene.goal_yaw) * Rotation.from_quat(rest.quaternion)
+    com = turn.apply(geometry.center_mass)
+    floor = room.lower[2]
+    lying = torch.tensor([[*(room.center[:2] - com[:2]), floor + rest.height, *turn.as_quat()]])
     assert float(goal.mixture.log_prob(lying)) > float(torch.quantile(kept, 0.5))
 
 
@@ -252,3 +255,18 @@ def test_fitted_spread_is_floored_where_samples_have_none(tall):
     # the yaw spread is fitted (not floored): about -2 / (40 deg)^2 for a 40 deg yaw std
     yaw_z = z[:, 2]
     assert bool(((yaw_z > -2 / np.deg2rad(20) ** 2) & (yaw_z < -2 / np.deg2rad(80) ** 2)).all())
+
+
+def test_goal_yaw_is_centred_on_the_object_unless_the_scene_says_otherwise(tall, geometry):
+    scene, goal = tall
+    assert scene.goal_yaw == pytest.approx(scene.object_yaw)  # no [goal] yaw_deg: the object's
+
+    def mean_yaw(goal: GoalSet) -> float:
+        upright = goal.samples[goal.labels == 0].numpy()  # upright rest: no tilt, yaw only
+        yaw = Rotation.from_quat(upright[:, 3:]).as_euler("xyz")[:, 2]
+        return float(np.angle(np.exp(1j * yaw).mean()))
+
+    # the kept samples' circular mean yaw sits near the centre (containment trims both sides)
+    assert abs(mean_yaw(goal) - scene.goal_yaw) < np.radians(5.0)
+    turned = dataclasses.replace(scene, goal_yaw=0.0)
+    assert abs(mean_yaw(generate_goal(turned, geometry))) < np.radians(5.0)
