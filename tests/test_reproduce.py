@@ -149,7 +149,7 @@ def test_quick_reproduction_matches_every_command(tmp_path):
     for run in report["runs"]:
         name = run["name"]
         if run["command"] is None:  # the E.3 card
-            individual[name] = json.loads((DATA_DIR / "models" / "push-mdn2.json").read_text())
+            individual[name] = json.loads((DATA_DIR / "models" / "push-mdn3.json").read_text())
         else:
             individual[name] = _in_subprocess(
                 run["command"], tmp_path / f"{name}.json".replace("/", "-")

@@ -47,7 +47,7 @@ def solve(
     ] = "cabinet-tall",
     model: Annotated[
         Path | None,
-        typer.Option(help="Push model checkpoint (default: the shipped 2-component MDN)."),
+        typer.Option(help="Push model checkpoint (default: the shipped 3-component MDN)."),
     ] = None,
     max_steps: Annotated[int, typer.Option(help="Longest plan tried (pushes).")] = 2,
     execute: Annotated[

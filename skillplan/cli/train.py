@@ -11,12 +11,14 @@ from skillplan.cli.common import DeviceOption, JsonOption, SeedOption, app, chec
 
 
 def _collect_command(manifest: dict, data: Path) -> str:
+    """The ``skillplan collect`` line that regenerates the dataset of ``manifest``."""
     scene = manifest["scene"]
+    focus = scene["sampling"].get("focus", 0.0)  # absent from datasets collected before it
     return (
         f"skillplan collect --out {data} --pushes {manifest['pushes']} "
         f"--shard-size {manifest['shard_size']} --noops {manifest['noops_per_push']} "
         f"--pusher {scene['pusher']} --seed {manifest['seed']}"
-    )
+    ) + (f" --focus {focus}" if focus else "")
 
 
 @app.command("train")
@@ -32,7 +34,7 @@ def train(
         int, typer.Option("--components", help="Mixture components K (mdn; 1 for regressor).")
     ] = 2,
     config: Annotated[
-        Path | None, typer.Option("--config", help="Training TOML, e.g. training/mdn2.toml.")
+        Path | None, typer.Option("--config", help="Training TOML, e.g. training/mdn3.toml.")
     ] = None,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing checkpoint.")
@@ -46,8 +48,8 @@ def train(
 
     Examples:
 
-      skillplan train --data /tmp/push-40k --model mdn --components 2
-      --config training/mdn2.toml --out data/models/push-mdn2.safetensors
+      skillplan train --data /tmp/push-60kf --model mdn --components 3
+      --config training/mdn3.toml --out data/models/push-mdn3.safetensors
 
       skillplan train --data /tmp/push-40k --model mdn --components 1
       --config training/mdn1.toml --out /tmp/mdn1.safetensors --json mdn1.json

@@ -8,22 +8,30 @@ particles give the cross-entropy of the goal mixture under the predicted termina
 distribution (the I-projection form, ``-1/P sum_i log p_goal(x_T^i)``). The
 costs of App. E.4 and the scene (:mod:`skillplan.skills.costs`) are added:
 
-``J = CE + sum_t (w_off o_t^2 + w_h h_t^2) + w_pre * pre-push penetration
+``J = CE + sum_t (w_off o_t^2 + w_h h_t^2 + w_face a_t) + w_pre * pre-push penetration
 + w_path * end-effector path penetration + w_obj * predicted object penetration``,
-penetrations averaged over particles and summed over steps. The running cost on
-the lateral offset and height fractions ``o_t, h_t`` of each push is a prior for
-central, low contacts: the model resolves the lateral offset to about 2 cm while
-the simulator's slide-or-slip boundary is sharper (measured on cabinet-tall and
-cabinet-dense: without it CEM settles on off-centre pushes the model cannot tell
-from central ones, which slip in the simulator).
+penetrations and ``a_t`` averaged over particles and summed over steps. The running
+cost is a prior for central, low, square contacts, where the push data are dense
+(``skillplan collect --focus``) and the outcome is least sensitive: ``o_t, h_t`` are
+the lateral offset and height fractions of each push, ``a_t`` the ``sin^2`` of the
+angle between the push and the object's nearest principal axis
+(:meth:`PushGeometry.misalignment`). A model still blurs the centimetre and the few
+degrees on which sliding turns into slipping or turning, and CEM finds the pushes
+whose outcome it over-rates (measured on cabinet-dense: an end-on slide 10 degrees
+off the bottle's axis, predicted to keep the axis, turns it by 50 degrees in the
+simulator).
 
 CEM (App. D.2) searches ``[S, 5]`` within the training data's push ranges, for
 ``S = 1, 2, ..., max_steps``; of its best sample and its final mean, the one
 with the lower cost on fresh particles is refined by a coordinate search on common
 random numbers and scored again on fresh particles: that length's plan. The shortest plan
 whose predicted success (fraction of fresh particles ending inside the goal
-compartment) reaches ``accept`` is kept; if none does, the shortest whose cost is
-within ``tolerance`` of the lowest ("the shortest plan whose cost is good enough").
+compartment) reaches ``accept`` is kept; if none does, the shortest whose predicted
+success is within ``tolerance`` of the best ("the shortest plan whose cost is good
+enough"). Success decides, not the cost: the cross-entropy of a Gaussian goal barely
+separates a particle just outside the compartment from one just inside (measured
+on cabinet-offset: a 1-push plan predicted to succeed 0.54 had a lower cost than
+a 2-push plan predicted 0.88, which executes at about 0.9).
 
 The first push is laid out against the belief's mean pose (what the robot
 believes when it commits to the push) and applied to every particle; later
@@ -62,13 +70,16 @@ class PlannerConfig:
         max_steps: longest plan tried.
         accept: predicted success that stops the search at a shorter plan.
         tolerance: if no plan length reaches ``accept``, the shortest plan whose
-            cost is within this (nats) of the lowest is kept.
+            predicted success is within this of the best is kept.
         refine_rounds: rounds of coordinate search after CEM (:meth:`SkillPlanner.refine`).
+        restarts: further CEM runs for a plan length that falls short of ``accept``.
         init_std, min_std: CEM's initial and smallest standard deviation, as
             fractions of each push coordinate's range.
         offset_weight, height_weight: running cost per push on the squared lateral
             offset and height fractions (``theta[2]``, ``theta[1]``): a preference for
             central, low contacts where the model cannot tell them apart.
+        face_weight: running cost per push on its misalignment with the object's
+            principal axes (module docstring).
         prepush_weight, path_weight, object_weight: weights (per metre of
             penetration) of the pre-push, end-effector path and object costs.
     """
@@ -80,12 +91,14 @@ class PlannerConfig:
     iterations: int = 10
     max_steps: int = 2
     accept: float = 0.9
-    tolerance: float = 0.5
+    tolerance: float = 0.02
     refine_rounds: int = 4
+    restarts: int = 1
     init_std: float = 0.5
     min_std: float = 0.01
     offset_weight: float = 25.0
     height_weight: float = 4.0
+    face_weight: float = 20.0
     prepush_weight: float = 1000.0
     path_weight: float = 1000.0
     object_weight: float = 1000.0
@@ -101,6 +114,7 @@ class PlannerConfig:
             iterations=2,
             max_steps=max_steps,
             accept=accept,
+            restarts=0,
         )
 
     def __post_init__(self) -> None:
@@ -108,14 +122,16 @@ class PlannerConfig:
             check_positive_int(name, getattr(self, name))
         if not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps!r}")
-        if not isinstance(self.refine_rounds, int) or self.refine_rounds < 0:
-            raise ValueError(f"refine_rounds must be >= 0, got {self.refine_rounds!r}")
+        for name in ("refine_rounds", "restarts"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
         if self.elites > self.samples:
             raise ValueError("elites must not exceed samples")
         if not 0.0 <= self.accept <= 1.0:
             raise ValueError(f"accept must lie in [0, 1], got {self.accept}")
-        if not self.tolerance >= 0.0:
-            raise ValueError(f"tolerance must be >= 0, got {self.tolerance}")
+        if not 0.0 <= self.tolerance <= 1.0:
+            raise ValueError(f"tolerance must lie in [0, 1], got {self.tolerance}")
         if not 0 < self.min_std <= self.init_std:
             raise ValueError("need 0 < min_std <= init_std")
 
@@ -153,6 +169,7 @@ class Chain:
         poses: ``S + 1`` tensors ``[N, P, 7]``: the particles before each push and at the end.
         starts, ends: ``S`` tensors ``[N, P, 3]``: world end-effector segments.
         prepush, path, collision: ``[N]`` penetration costs summed over steps (m).
+        misalignment: ``[N]`` particle-mean push misalignment summed over steps.
     """
 
     poses: list[Tensor]
@@ -161,6 +178,7 @@ class Chain:
     prepush: Tensor
     path: Tensor
     collision: Tensor
+    misalignment: Tensor
 
 
 @dataclass
@@ -203,12 +221,12 @@ def _fork(generator: torch.Generator) -> Tensor:
 
 def _shortest_good_enough(plans: list[SkillPlan], accept: float, tolerance: float) -> SkillPlan:
     """The shortest plan predicted to succeed ``>= accept``, or else the shortest whose
-    cost is within ``tolerance`` of the lowest (``plans`` are ordered by length)."""
+    predicted success is within ``tolerance`` of the best (``plans`` are ordered by length)."""
     for plan in plans:
         if plan.predicted_success >= accept:
             return plan
-    bar = min(p.cost for p in plans) + tolerance
-    return next(p for p in plans if p.cost <= bar)
+    bar = max(p.predicted_success for p in plans) - tolerance
+    return next(p for p in plans if p.predicted_success >= bar)
 
 
 class SkillPlanner:
@@ -263,12 +281,13 @@ class SkillPlanner:
         pose = particles.to(dt).expand(n, *particles.shape)
         anchor = self.initial_mean.expand(n, 1, 7)
         zero = torch.zeros(n, dtype=dt)
-        out = Chain([pose], [], [], zero, zero.clone(), zero.clone())
+        out = Chain([pose], [], [], zero, zero.clone(), zero.clone(), zero.clone())
         for s in range(steps):
             start, end, quat = geo.segment(anchor if s == 0 else pose, theta[:, s, None])
             start, end = start.expand_as(pose[..., :3]), end.expand_as(pose[..., :3])
             push = geo.object_frame(pose, start, end, quat.expand_as(pose[..., 3:]))
             out.prepush += geo.prepush_penetration(push).mean(-1)
+            out.misalignment += geo.misalignment(push).mean(-1)
             out.path += path_penetration(
                 start, end, geo.radius, self.centers, self.half_extents
             ).mean(-1)
@@ -294,6 +313,7 @@ class SkillPlanner:
         cost = (
             cross_entropy
             + running.sum(-1)
+            + c.face_weight * chain.misalignment
             + c.prepush_weight * chain.prepush
             + c.path_weight * chain.path
             + c.object_weight * chain.collision
@@ -369,36 +389,58 @@ class SkillPlanner:
                 step = step / 2
         return best
 
+    def plan_length(
+        self, steps: int, generator: torch.Generator, seed: int, progress: Callable[[], None] | None
+    ) -> tuple[SkillPlan, list[float]]:
+        """One CEM search for a ``steps``-push plan, refined and scored on fresh particles;
+        returns the plan and CEM's best-cost history."""
+        c = self.config
+        best, mean, history = self.search(steps, generator, progress)
+        tune = self.particles(c.eval_particles, generator)
+        draws = _fork(generator)
+        plan = min(
+            (self.evaluate(theta, tune, draws, seed) for theta in (best, mean)),
+            key=lambda p: p.cost,
+        )
+        plan = self.refine(plan, tune, draws, c.refine_rounds)
+        # the plan was chosen on these particles and draws: report it on fresh ones
+        check = self.particles(c.eval_particles, generator)
+        return self.evaluate(plan.theta, check, _fork(generator), seed), history
+
     def solve(self, seed: int = 0, progress: Callable[[], None] | None = None) -> SkillPlan:
-        """Plans of 1..``max_steps`` pushes; the shortest good enough one (module docstring)."""
+        """Plans of 1..``max_steps`` pushes; the shortest good enough one (module docstring).
+
+        A length whose plan falls short of ``accept`` is searched again (``restarts``
+        times at most, each CEM run from the generator's next state), keeping the plan
+        predicted to succeed most often: CEM in ten dimensions sometimes settles on a
+        poor local optimum (measured on cabinet-dense: one seed in three).
+        """
         start = time.perf_counter()
         c = self.config
         generator = torch.Generator().manual_seed(int(seed))
         tried: list[dict[str, Any]] = []
         plans: list[SkillPlan] = []
         for steps in range(1, c.max_steps + 1):
-            best, mean, history = self.search(steps, generator, progress)
-            tune = self.particles(c.eval_particles, generator)
-            draws = _fork(generator)
-            plan = min(
-                (self.evaluate(theta, tune, draws, seed) for theta in (best, mean)),
-                key=lambda p: p.cost,
-            )
-            plan = self.refine(plan, tune, draws, c.refine_rounds)
-            # the plan was chosen on these particles and draws: report it on fresh ones
-            check = self.particles(c.eval_particles, generator)
-            plan = self.evaluate(plan.theta, check, _fork(generator), seed)
-            plans.append(plan)
-            tried.append(
-                {
-                    "steps": steps,
-                    "cost": plan.cost,
-                    "cross_entropy": plan.cross_entropy,
-                    "predicted_success": plan.predicted_success,
-                    "history": history,
-                }
-            )
-            if plan.predicted_success >= c.accept:
+            kept: SkillPlan | None = None
+            for attempt in range(1 + c.restarts):
+                plan, history = self.plan_length(steps, generator, seed, progress)
+                tried.append(
+                    {
+                        "steps": steps,
+                        "attempt": attempt,
+                        "cost": plan.cost,
+                        "cross_entropy": plan.cross_entropy,
+                        "predicted_success": plan.predicted_success,
+                        "history": history,
+                    }
+                )
+                if kept is None or plan.predicted_success > kept.predicted_success:
+                    kept = plan
+                if kept.predicted_success >= c.accept:
+                    break
+            assert kept is not None
+            plans.append(kept)
+            if kept.predicted_success >= c.accept:
                 break
         chosen = _shortest_good_enough(plans, c.accept, c.tolerance)
         chosen.tried = tried

@@ -74,6 +74,8 @@ class PushGeometry:
         self.com = torch.as_tensor(geometry.center_mass, dtype=dtype)  # [3]
         planes = torch.as_tensor(hull_planes(geometry), dtype=dtype)
         self.normals, self.offsets = planes[:, :3], planes[:, 3]  # [F, 3], [F]
+        # principal axes of the hull (columns; for the bottle its frame's x, y, z)
+        self.axes = torch.linalg.eigh(torch.cov(self.hull.T))[1]  # [3, 3]
 
     def bounds(self) -> tuple[Tensor, Tensor]:
         """Box bounds ``(low [5], high [5])`` of ``theta`` (the data's ranges)."""
@@ -125,6 +127,14 @@ class PushGeometry:
         a = (rot_t @ (start - pose[..., :3]).unsqueeze(-1)).squeeze(-1)
         b = (rot_t @ (end - pose[..., :3]).unsqueeze(-1)).squeeze(-1)
         return torch.cat([a, q, b, q], -1)
+
+    def misalignment(self, push: Tensor) -> Tensor:
+        """``sin^2`` of the angle between a push ``[..., 14]`` (object frame) and the
+        nearest principal axis of the object, ``[...]`` in ``[0, 2/3]``: 0 for a push
+        square onto a face or along the long axis."""
+        d = push[..., 7:10] - push[..., :3]
+        u = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        return 1.0 - (u @ self.axes).square().amax(-1)
 
     def prepush_penetration(self, push: Tensor) -> Tensor:
         """How deep the pusher at its start pose is inside the object (m, ``>= 0``), ``[...]``.

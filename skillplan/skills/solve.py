@@ -34,7 +34,7 @@ from skillplan.skills.scene import SceneConfig
 
 __all__ = ["DEFAULT_MODEL", "Setup", "SolveResult", "check_model_object", "prepare", "solve"]
 
-DEFAULT_MODEL = MODELS_DIR / "push-mdn2.safetensors"
+DEFAULT_MODEL = MODELS_DIR / "push-mdn3.safetensors"
 
 
 @dataclass
@@ -186,7 +186,8 @@ def solve(
         raise ValueError(f"execute must be a non-negative integer, got {execute!r}")
     setup = prepare(scene, model_path)
     cabinet, goal = setup.scene, setup.goal
-    tick = progress("plan", config.iterations * config.max_steps) if progress else None
+    searches = config.max_steps * (1 + config.restarts)  # at most
+    tick = progress("plan", config.iterations * searches) if progress else None
     with torch.inference_mode():
         plan = setup.planner(config).solve(seed, tick)
     plan_time = time.perf_counter() - start

@@ -293,11 +293,11 @@ def test_shipped_model_loads_and_matches_its_card():
     from skillplan.skills.contact import hull_planes
     from skillplan.skills.scene import SceneConfig
 
-    path = DATA / "models" / "push-mdn2.safetensors"
+    path = DATA / "models" / "push-mdn3.safetensors"
     card = json.loads(path.with_suffix(".json").read_text())
     model = load_model(path, kind="mdn")
-    assert model.spec.components == 2 and model.spec.hidden == (256, 256)
-    assert card["model"] == "mdn" and card["components"] == 2
+    assert model.spec.components == 3 and model.spec.hidden == (256, 256)
+    assert card["model"] == "mdn" and card["components"] == 3
     assert card["format"] == CHECKPOINT_FORMAT
     assert len(card["dataset"]["manifest_sha256"]) == 64
     assert card["commands"]["train"].startswith("skillplan train ")

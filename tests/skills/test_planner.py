@@ -9,7 +9,7 @@ from scipy.spatial import Delaunay
 
 from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.checkpoint import load_model
-from skillplan.skills.planner import PlannerConfig, SkillPlanner
+from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner, _shortest_good_enough
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.sampling import PushSampling, _place
 from skillplan.skills.solve import DEFAULT_MODEL
@@ -131,6 +131,7 @@ def test_prepush_cost_rejects_penetrating_starts(geometry, pushes):
         prepush_weight=1000.0,
         offset_weight=0.0,
         height_weight=0.0,
+        face_weight=0.0,
     )
     particles = plan.particles(256, torch.Generator().manual_seed(0))
     theta = torch.tensor(
@@ -187,3 +188,15 @@ def test_refine_moves_a_plan_to_the_bound_its_goal_needs(geometry, pushes):
     assert float(after.theta[0, 3]) > 0.02  # a longer clearance lengthens the push too
     again = plan.evaluate(after.theta, particles, draws)
     assert again.cost == after.cost  # common random numbers: the same draws, the same cost
+
+
+def test_shortest_good_enough_plan():
+    def plan(steps, success, cost):
+        return SkillPlan(torch.zeros(steps, 5), 0.0, success, cost, chain=None)  # type: ignore[arg-type]
+
+    one, two, three = plan(1, 0.95, 3.0), plan(2, 0.97, -1.0), plan(3, 0.99, -2.0)
+    assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.02) is one
+    # none reaches accept: the shortest within tolerance of the best success, whatever the cost
+    one, two, three = plan(1, 0.54, -6.6), plan(2, 0.88, -4.7), plan(3, 0.89, -4.0)
+    assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.02) is two
+    assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.0) is three

@@ -145,3 +145,17 @@ def test_path_and_object_penetration():
         dtype=torch.float64,
     )
     np.testing.assert_allclose(object_penetration(verts, centers, halves).numpy(), [0.05, 0.002])
+
+
+def test_misalignment_is_the_angle_to_the_nearest_principal_axis(geometry, pushes):
+    axes = pushes.axes  # columns; orthonormal, and y is one of them (mirror symmetry)
+    torch.testing.assert_close(axes.T @ axes, torch.eye(3, dtype=axes.dtype))
+    assert float(axes[1].abs().max()) == pytest.approx(1.0, abs=1e-9)
+    angle = torch.linspace(-np.pi, np.pi, 37, dtype=torch.float64)
+    nearest = torch.minimum(angle.abs() % (np.pi / 2), np.pi / 2 - angle.abs() % (np.pi / 2))
+    start = torch.tensor([0.01, -0.02, 0.03], dtype=torch.float64).expand(37, 3)
+    q = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64).expand(37, 4)
+    for lead, side in ((0, 1), (2, 0), (1, 2)):  # pushes turned in each principal plane
+        d = torch.cos(angle)[:, None] * axes[:, lead] + torch.sin(angle)[:, None] * axes[:, side]
+        push = torch.cat([start, q, start + 0.2 * d, q], -1)
+        torch.testing.assert_close(pushes.misalignment(push), torch.sin(nearest) ** 2)

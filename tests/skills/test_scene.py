@@ -268,7 +268,7 @@ def test_focused_pushes_aim_at_the_middle_of_a_face():
 def test_unfocused_datasets_keep_their_fingerprints():
     spec = CollectSpec(pushes=40000, shard_size=250, noops=5, seed=0)
     assert "focus" not in spec.identity()["scene"]["sampling"]
-    # the shipped model's dataset (data/models/push-mdn2.json, collected before focusing existed)
+    # the 40,000 uniform pushes of the previous shipped model (training/README.md)
     assert fingerprint(spec) == "f37f2a30b5625fbece7c24157e2465b686a9a18798138868f1bd2d6951b801e0"
     scene = SceneConfig(sampling=PushSampling(focus=0.25))
     assert fingerprint(CollectSpec(pushes=40000, shard_size=250, noops=5, scene=scene)) != (

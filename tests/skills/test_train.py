@@ -158,3 +158,23 @@ def test_existing_output_is_not_overwritten(tmp_path: Path):
 def test_corrupt_dataset_error_is_the_dataset_modules():
     with pytest.raises(DatasetError, match=r"holds no manifest\.json"):
         train(ROOT / "no-such-dataset", SMALL, FAST)
+
+
+def test_the_cards_collect_command_regenerates_a_focused_dataset(tmp_path: Path):
+    import shlex
+
+    from skillplan.cli.train import _collect_command
+    from skillplan.skills.dataset import read_manifest
+
+    runner = CliRunner()
+    first, second = tmp_path / "a", tmp_path / "b"
+    args = ["collect", "--out", str(first), "--pushes", "12", "--shard-size", "6"]
+    result = runner.invoke(app, [*args, "--focus", "0.5", "--workers", "1", "--no-progress"])
+    assert result.exit_code == 0, result.output
+    command = _collect_command(read_manifest(first), second)
+    assert command.endswith("--focus 0.5")
+    argv = shlex.split(command)[1:]  # drop the program name
+    result = runner.invoke(app, [*argv, "--workers", "1", "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert read_manifest(second)["fingerprint"] == read_manifest(first)["fingerprint"]
+    assert (second / "shard-00000.npz").read_bytes() == (first / "shard-00000.npz").read_bytes()
