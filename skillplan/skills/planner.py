@@ -72,7 +72,7 @@ class PlannerConfig:
         tolerance: if no plan length reaches ``accept``, the shortest plan whose
             predicted success is within this of the best is kept.
         refine_rounds: rounds of coordinate search after CEM (:meth:`SkillPlanner.refine`).
-        restarts: further CEM runs for a plan length that falls short of ``accept``.
+        restarts: further CEM runs for the longest plan if it falls short of ``accept``.
         init_std, min_std: CEM's initial and smallest standard deviation, as
             fractions of each push coordinate's range.
         offset_weight, height_weight: running cost per push on the squared lateral
@@ -410,10 +410,12 @@ class SkillPlanner:
     def solve(self, seed: int = 0, progress: Callable[[], None] | None = None) -> SkillPlan:
         """Plans of 1..``max_steps`` pushes; the shortest good enough one (module docstring).
 
-        A length whose plan falls short of ``accept`` is searched again (``restarts``
-        times at most, each CEM run from the generator's next state), keeping the plan
-        predicted to succeed most often: CEM in ten dimensions sometimes settles on a
-        poor local optimum (measured on cabinet-dense: one seed in three).
+        If the longest plan falls short of ``accept`` it is searched again
+        (``restarts`` times at most, each CEM run from the generator's next state),
+        keeping the plan predicted to succeed most often: CEM in ten dimensions
+        sometimes settles on a poor local optimum (measured on cabinet-dense: one seed
+        in three). A shorter length that falls short needs no restart: the next length
+        is tried anyway.
         """
         start = time.perf_counter()
         c = self.config
@@ -422,7 +424,7 @@ class SkillPlanner:
         plans: list[SkillPlan] = []
         for steps in range(1, c.max_steps + 1):
             kept: SkillPlan | None = None
-            for attempt in range(1 + c.restarts):
+            for attempt in range(1 + (c.restarts if steps == c.max_steps else 0)):
                 plan, history = self.plan_length(steps, generator, seed, progress)
                 tried.append(
                     {

@@ -186,7 +186,7 @@ def solve(
         raise ValueError(f"execute must be a non-negative integer, got {execute!r}")
     setup = prepare(scene, model_path)
     cabinet, goal = setup.scene, setup.goal
-    searches = config.max_steps * (1 + config.restarts)  # at most
+    searches = config.max_steps + config.restarts  # at most
     tick = progress("plan", config.iterations * searches) if progress else None
     with torch.inference_mode():
         plan = setup.planner(config).solve(seed, tick)
