@@ -22,7 +22,7 @@ from skillplan.skills import cabinet
 from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.cabinet import CabinetScene, list_scenes, load_scene
 
-SHIPPED = ("cabinet-tall", "cabinet-dense", "cabinet-offset")
+SHIPPED = ("cabinet-tall", "cabinet-dense", "cabinet-offset", "cabinet-wide")
 
 
 def _documented() -> str:
@@ -85,9 +85,10 @@ def test_shipped_scenes_load(geometry):
     )
     assert 2 * tall.compartment().half_extents[2] > top  # the upright bottle fits under the shelf
     assert 2 * dense.compartment().half_extents[2] < top  # ... and does not in the dense one
-    offset = load_scene("cabinet-offset")
-    assert offset.center_y != tall.center_y and offset.opening_x != tall.opening_x
-    assert offset.shelves != tall.shelves and offset.shelves != dense.shelves
+    for held_out in ("cabinet-offset", "cabinet-wide"):
+        other = load_scene(held_out)
+        assert other.center_y != tall.center_y and other.opening_x != tall.opening_x
+        assert other.shelves != tall.shelves and other.shelves != dense.shelves
 
 
 def test_board_and_compartment_bounds_by_hand(tmp_path):
