@@ -74,7 +74,8 @@ class PushGeometry:
         self.com = torch.as_tensor(geometry.center_mass, dtype=dtype)  # [3]
         planes = torch.as_tensor(hull_planes(geometry), dtype=dtype)
         self.normals, self.offsets = planes[:, :3], planes[:, 3]  # [F, 3], [F]
-        # principal axes of the hull (columns; for the bottle its frame's x, y, z)
+        # principal axes of the hull (columns; for the bottle its frame's y, and x and z
+        # turned by about 5 degrees about y by the nozzle's overhang)
         self.axes = torch.linalg.eigh(torch.cov(self.hull.T))[1]  # [3, 3]
 
     def bounds(self) -> tuple[Tensor, Tensor]:

@@ -241,6 +241,9 @@ def test_cli_bad_input_exit_code_2_one_line(
     cases = {
         "unknown pusher": ["--out", str(tmp_path / "a"), "--pushes", "3", "--pusher", "ur5"],
         "pushes must be a positive integer": ["--out", str(tmp_path / "b"), "--pushes", "0"],
+        "focus must lie in [0, 1]": [
+            "--out", str(tmp_path / "c"), "--pushes", "3", "--focus", "1.5",
+        ],
         "holds a different dataset": [
             "--out", str(existing), "--pushes", "3", "--shard-size", "3", "--seed", "9",
         ],
@@ -255,7 +258,7 @@ def test_cli_bad_input_exit_code_2_one_line(
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], lines
     assert (snapshot(existing), snapshot(corrupt)) == untouched
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    assert not any((tmp_path / name).exists() for name in "abc")
     # the real entry point in a fresh interpreter: one line, exit code 2
     result = cli(*cases["unknown pusher"])
     assert result.returncode == 2 and result.stderr.strip().count("\n") == 0, result.stderr
