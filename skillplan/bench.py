@@ -60,7 +60,7 @@ class DragPointMass(Dynamics):
         return self._noise[key].expand(*x.shape, 6)
 
 
-def _median_times(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
+def median_times(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
     """Median wall time of each function; calls alternate, so load changes hit all alike."""
     times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
@@ -93,7 +93,7 @@ def bench_unscented_rollout(
     actions = torch.randn(batch, horizon, 2, generator=gen, dtype=dtype)
     ut = UnscentedTransform(2.0)
     with torch.no_grad():
-        timed = _median_times({"batched": lambda: rollout(belief0, actions, dyn, ut)}, 7)
+        timed = median_times({"batched": lambda: rollout(belief0, actions, dyn, ut)}, 7)
         batched_s = timed["batched"]
         n_loop = batch if loop_samples is None else min(loop_samples, batch)
         start = time.perf_counter()
@@ -166,7 +166,7 @@ def bench_mppi_iteration(
             ).sum(-1),
         )
         fns["theirs"] = lambda: ctrl.command(x0)
-    times = _median_times(fns, repeats)
+    times = median_times(fns, repeats)
     result["ours_s"] = times["ours"]
     if "theirs" in times:
         result["pytorch_mppi_s"] = times["theirs"]

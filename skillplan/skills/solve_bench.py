@@ -7,26 +7,17 @@ collision scores. Times are medians of repeats on this machine, in one run.
 
 from __future__ import annotations
 
-import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 
+from skillplan.bench import median_times
 from skillplan.skills.planner import PlannerConfig
 from skillplan.skills.solve import DEFAULT_MODEL, prepare
 
 __all__ = ["bench_solve"]
-
-
-def _median(fn: Callable[[], Any], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def bench_solve(
@@ -57,7 +48,7 @@ def bench_solve(
                 def iteration() -> None:
                     planner.score(planner.chain(theta, x0, gen), theta)  # noqa: B023
 
-                sec = _median(iteration, repeats)
+                sec = median_times({"iteration": iteration}, repeats)["iteration"]
                 rows.append(
                     {
                         "particles": p,
