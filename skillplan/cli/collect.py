@@ -56,20 +56,18 @@ def collect(
 
       skillplan collect --out data/push-60k --pushes 60000 --shard-size 250 --focus 0.3333
     """
-    from dataclasses import replace
-
     from skillplan.skills.collect import CollectSpec
     from skillplan.skills.collect import collect as run_collect
+    from skillplan.skills.sampling import PushSampling
     from skillplan.skills.scene import SceneConfig
 
     seed_everything(seed)
-    scene = SceneConfig(pusher=pusher)
     spec = CollectSpec(
         pushes=pushes,
         seed=seed,
         noops=noops,
         shard_size=shard_size,
-        scene=replace(scene, sampling=replace(scene.sampling, focus=focus)),
+        scene=SceneConfig(pusher=pusher, sampling=PushSampling(focus=focus)),
     )
     report = run_collect(out, spec, workers=workers, resume=resume, progress=progress)
     if rerun is not None:
