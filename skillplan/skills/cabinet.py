@@ -98,11 +98,11 @@ class CabinetScene:
     goal_samples: int
     goal_position_std: NDArray[np.float64]
     goal_yaw_std: float
+    goal_yaw: float
     goal_seed: int
     goal_min_samples: int = 50
     goal_height_std: float = 1e-3
     goal_tilt_std: float = float(np.deg2rad(1.0))
-    goal_yaw: float = 0.0
 
     def __post_init__(self) -> None:
         sizes = {"width": self.width, "depth": self.depth, "height": self.height}
