@@ -42,7 +42,9 @@ def test_bench_core_quick_writes_a_report(tmp_path):
     result = runner.invoke(app, ["bench", "core", "--quick", "--json", str(out)])
     assert result.exit_code == 0, result.output
     report = json.loads(out.read_text())
-    assert report["unscented_rollout"]["max_abs_difference"] == 0.0
+    # float64, batched against per-sequence: the same sums in another order (observed
+    # 0 to 4e-15 on means of order 1), so rounding only
+    assert report["unscented_rollout"]["max_abs_difference"] < 1e-10
     assert report["seed"] == 0
 
 

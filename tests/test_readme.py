@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 import skillplan.cli.reproduce  # noqa: F401 - registers `reproduce` on the app
 from skillplan.cli import app
 
@@ -45,3 +47,43 @@ def test_every_command_the_readme_names_exists():
             assert command in top, f"README names skillplan {command}"
     shown = {c for c, _ in named}
     assert top | set(groups) <= shown, "README tour misses a command"
+
+
+def test_installs_use_the_constraints_and_they_satisfy_the_ranges():
+    """Every dependency is pinned in constraints.txt, within pyproject.toml's range."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    for command in readme_commands():
+        assert "-c constraints.txt" in command
+    pins = {}
+    for line in (ROOT / "constraints.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, version = line.split("==")
+            pins[canonicalize_name(name)] = version
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    extras = [r for group in project["optional-dependencies"].values() for r in group]
+    for text in project["dependencies"] + extras:
+        req = Requirement(text)
+        if req.name == "torch":  # pinned by the install command itself
+            continue
+        assert canonicalize_name(req.name) in pins, f"{req.name} is not in constraints.txt"
+        assert req.specifier.contains(pins[canonicalize_name(req.name)]), str(req)
+
+
+def test_gitignore_lists_no_tracked_file():
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    ignored = subprocess.run(
+        ["git", "ls-files", "--cached", "--ignored", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    assert ignored == []

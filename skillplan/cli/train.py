@@ -34,7 +34,10 @@ def train(
         int, typer.Option("--components", help="Mixture components K (mdn; 1 for regressor).")
     ] = 2,
     config: Annotated[
-        Path | None, typer.Option("--config", help="Training TOML, e.g. training/mdn3.toml.")
+        str | None,
+        typer.Option(
+            "--config", help="A shipped training config by name (mdn3, tiny, ...) or a TOML path."
+        ),
     ] = None,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing checkpoint.")
@@ -49,13 +52,13 @@ def train(
     Examples:
 
       skillplan train --data /tmp/push-60kf --model mdn --components 3
-      --config training/mdn3.toml --out data/models/push-mdn3.safetensors
+      --config mdn3 --out data/models/push-mdn3.safetensors
 
       skillplan train --data /tmp/push-40k --model mdn --components 1
-      --config training/mdn1.toml --out /tmp/mdn1.safetensors --json mdn1.json
+      --config mdn1 --out /tmp/mdn1.safetensors --json mdn1.json
 
       skillplan train --data /tmp/push-40k --model regressor
-      --config training/regressor.toml --out /tmp/reg.safetensors --force
+      --config regressor --out /tmp/reg.safetensors --force
     """
     from skillplan.cli.common import seed_everything
     from skillplan.io import atomic_write_json

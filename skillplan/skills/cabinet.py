@@ -45,16 +45,16 @@ those of the object frame (origin at the bottle's bottom centre), quaternion xyz
 
 from __future__ import annotations
 
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
-from skillplan._paths import SCENES_DIR
+from skillplan._paths import SCENES_DIR, resolve_shipped
 from skillplan.skills.bottle import POSE_NAMES, BottleGeometry
 from skillplan.skills.boxes import Box, hull_points, quat_matrices
 from skillplan.skills.sampling import _place
@@ -379,7 +379,7 @@ def list_scenes() -> list[str]:
 def load_scene(name_or_path: str | Path, geometry: BottleGeometry | None = None) -> CabinetScene:
     """Read a scene: a bare name from ``data/scenes/``, anything else as a path.
 
-    The scene is checked against ``geometry`` (default: the generated bottle), see
+    The scene is checked against ``geometry`` (default: the shipped bottle), see
     :meth:`CabinetScene.check_object`.
 
     Raises:
@@ -388,15 +388,7 @@ def load_scene(name_or_path: str | Path, geometry: BottleGeometry | None = None)
             or floating shelves, compartment out of range or too low, a cabinet
             overlapping the object's initial pose).
     """
-    text = str(name_or_path)
-    if isinstance(name_or_path, Path) or "/" in text or text.endswith(".toml"):
-        path = Path(name_or_path)
-        if not path.is_file():
-            raise ValueError(f"scene file {path} does not exist")
-    else:
-        path = SCENES_DIR / f"{text}.toml"
-        if not path.is_file():
-            raise ValueError(f"unknown scene {text!r}; known scenes: {', '.join(list_scenes())}")
+    path = resolve_shipped(name_or_path, SCENES_DIR, "scene", "--scene")
     try:
         data = tomllib.loads(path.read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:

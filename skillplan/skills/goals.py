@@ -185,7 +185,7 @@ def generate_goal(
 
     Args:
         scene: the cabinet and its ``goal_*`` settings.
-        geometry: the object (default: the generated bottle).
+        geometry: the object (default: the shipped bottle).
         seed: seeds the perturbations (default: ``scene.goal_seed``); same seed, same goal.
 
     Raises:

@@ -55,7 +55,7 @@ def check_model_object(checkpoint: Path, geometry: BottleGeometry) -> dict[str, 
 
     Raises:
         ValueError: if the card is missing, unreadable, has no ``object`` entry, or
-            its object's mesh digest differs from the scene's object.
+            its object's identity differs from that of the scene's mesh file.
     """
     path = card_path(checkpoint)
     try:
@@ -63,12 +63,15 @@ def check_model_object(checkpoint: Path, geometry: BottleGeometry) -> dict[str, 
     except (OSError, json.JSONDecodeError) as err:
         raise ValueError(f"model card {path} cannot be read: {err}") from err
     obj = card.get("object") if isinstance(card, dict) else None
-    if not isinstance(obj, dict) or "mesh_sha256" not in obj:
+    if not isinstance(obj, dict) or not isinstance(obj.get("mesh_sha256"), str):
         raise ValueError(f"model card {path} does not say which object the model was trained on")
     if obj["mesh_sha256"] != geometry.digest:
+        commands = card.get("commands")
+        retrain = commands.get("train") if isinstance(commands, dict) else None
         raise ValueError(
-            f"model card {path} is for another object (mesh {obj['mesh_sha256'][:12]}, "
-            f"scene object {geometry.digest[:12]})"
+            f"model card {path} is for another object (mesh {obj['mesh_sha256'][:12]}) than "
+            f"{geometry.mesh_path} ({geometry.digest[:12]}): use the model made for that mesh, "
+            + (f"or retrain with the card's command: {retrain}" if retrain else "or retrain one")
         )
     return card
 

@@ -10,8 +10,8 @@ The App. E.3 comparison (low, middle and high pushes; held-out rows and fresh
 middle pushes re-executed in the simulator) is :mod:`skillplan.skills.e3`.
 
 The model's clearance feature needs the object's hull: it is built from the
-bottle recorded in the dataset's manifest (whose mesh hash must match the mesh
-this code generates) inflated by the manifest's pusher radius, stored in the
+bottle recorded in the dataset's manifest (whose mesh identity must match the
+shipped mesh file) inflated by the manifest's pusher radius, stored in the
 checkpoint, and the card names the object (``"object"``: name, dimensions,
 mesh sha256) so that a planner can refuse a model made for another object.
 """
@@ -21,15 +21,16 @@ from __future__ import annotations
 import copy
 import math
 import time
+import tomllib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 import torch
 from tqdm.auto import tqdm
 
+from skillplan._paths import TRAINING_DIR, resolve_shipped
 from skillplan._validation import check_positive_int
 from skillplan.skills.checkpoint import CHECKPOINT_FORMAT
 from skillplan.skills.dataset import DatasetError, PushDataset, load_dataset, manifest_digest
@@ -110,6 +111,8 @@ _MODEL_KEYS = ("hidden", "min_translation_std", "min_rotation_std")
 def load_config(path: str | Path | None) -> tuple[dict[str, Any], TrainConfig]:
     """Read a training TOML: ``[model]`` (architecture options), ``[training]``, ``[evaluation]``.
 
+    ``path`` is a shipped config's name (``training/NAME.toml``, e.g. ``"mdn3"``) or a path.
+
     Returns:
         ``(model options for ModelSpec, TrainConfig)``; defaults when ``path`` is None.
 
@@ -118,10 +121,9 @@ def load_config(path: str | Path | None) -> tuple[dict[str, Any], TrainConfig]:
     """
     if path is None:
         return {}, TrainConfig()
+    path = resolve_shipped(path, TRAINING_DIR, "training config", "--config")
     try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError as err:
-        raise ValueError(f"training config {path} does not exist") from err
+        data = tomllib.loads(path.read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
         raise ValueError(f"training config {path} is not valid TOML: {err}") from err
     unknown = sorted(set(data) - {"model", "training", "evaluation"})
@@ -172,7 +174,7 @@ def _object(manifest: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
     """Hull planes ``[F, 4]`` (inflated by the pusher radius) and card entry of the data's object.
 
     Raises:
-        DatasetError: if this code generates another mesh than the dataset's.
+        DatasetError: if the dataset's mesh is not the shipped mesh file.
     """
     from skillplan.skills.bottle import BottleGeometry, BottleSpec
     from skillplan.skills.contact import hull_planes
@@ -182,8 +184,9 @@ def _object(manifest: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
     geometry = BottleGeometry.build(spec)
     if geometry.digest != manifest["bottle_mesh_sha256"]:
         raise DatasetError(
-            f"the dataset's bottle mesh {manifest['bottle_mesh_sha256'][:12]}... is not the one "
-            f"this code generates ({geometry.digest[:12]}...)"
+            f"the dataset's bottle mesh {manifest['bottle_mesh_sha256'][:12]}... is not "
+            f"{geometry.mesh_path} ({geometry.digest[:12]}...): recollect it with the "
+            "shipped mesh"
         )
     planes = torch.from_numpy(hull_planes(geometry, scene["pusher_radius"])).float()
     return planes, {"name": "bottle", "spec": asdict(spec), "mesh_sha256": geometry.digest}

@@ -9,12 +9,12 @@ from __future__ import annotations
 import copy
 import itertools
 import json
+import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-import tomllib
 from scipy.spatial.transform import Rotation
 
 from skillplan._paths import SCENES_DIR
@@ -235,10 +235,23 @@ def test_base_scene_round_trips(tmp_path):
 
 
 def test_unknown_scene_and_bad_files(tmp_path):
-    with pytest.raises(ValueError, match=r"unknown scene 'kitchen'; known scenes: .*cabinet-tall"):
+    with pytest.raises(ValueError, match=r"unknown scene 'kitchen'; shipped: .*cabinet-tall"):
         load_scene("kitchen")
-    with pytest.raises(ValueError, match="does not exist"):
+    with pytest.raises(ValueError, match=r"does not exist$"):
         load_scene(tmp_path / "missing.toml")
+    (tmp_path / "x.toml").mkdir()
+    with pytest.raises(ValueError, match=r"x\.toml is a directory"):
+        load_scene(tmp_path / "x.toml")
+
+
+def test_a_shipped_scene_path_from_elsewhere_gets_a_hint(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=r"did you mean --scene cabinet-tall\?"):
+        load_scene("data/scenes/cabinet-tall.toml")
+    assert load_scene("cabinet-tall").name == load_scene(SCENES_DIR / "cabinet-tall.toml").name
+
+
+def test_bad_scene_files(tmp_path):
     bad = tmp_path / "broken.toml"
     bad.write_text('name = "x"\n[cabinet\n')
     with pytest.raises(ValueError, match=r"broken.toml: not valid TOML") as err:

@@ -302,7 +302,7 @@ def test_shipped_model_loads_and_matches_its_card():
     assert len(card["dataset"]["manifest_sha256"]) == 64
     assert card["commands"]["train"].startswith("skillplan train ")
     assert card["commands"]["collect"].startswith("skillplan collect ")
-    # made for the bottle this code generates, with its hull in the clearance feature
+    # made for the shipped bottle, with its hull in the clearance feature
     scene = SceneConfig()
     geometry = BottleGeometry.build(scene.bottle)
     assert card["object"] == {

@@ -1,12 +1,10 @@
-"""The generated bottle, its resting poses, the push skill and its determinism.
+"""The shipped bottle, its resting poses, the push skill and its determinism.
 
 Independent references: trimesh's own stable-pose analysis, PyBullet drop tests and
 closest-point queries, the quasi-static tipping condition of a pushed box.
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +17,6 @@ from skillplan.skills.bottle import (
     BottleGeometry,
     BottleSpec,
     classify_poses,
-    make_bottle_mesh,
     resting_poses,
 )
 from skillplan.skills.collect import CollectSpec, fingerprint
@@ -33,7 +30,6 @@ from skillplan.skills.sampling import (
 )
 from skillplan.skills.scene import PushScene, SceneConfig, SimSettings, push_profile
 
-DATA = Path(__file__).resolve().parents[2] / "data"
 UPRIGHT = np.array([0.68, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
 
@@ -62,24 +58,27 @@ def broadside_push(geometry, height, mu, *, lateral=0.0, axis="y"):
     )
 
 
-def test_bottle_mesh_is_watertight_sized_and_deterministic():
-    mesh = make_bottle_mesh()
+def test_bottle_mesh_is_watertight_and_sized():
+    mesh = BottleGeometry.build().mesh
     assert mesh.is_watertight and mesh.body_count == 1
     np.testing.assert_allclose(mesh.extents, [0.08, 0.05, 0.25], atol=1e-9)
-    again = make_bottle_mesh()
-    np.testing.assert_array_equal(mesh.vertices, again.vertices)
-    np.testing.assert_array_equal(mesh.faces, again.faces)
 
 
-def test_saved_bottle_mesh_matches_the_generator():
-    saved = trimesh.load(DATA / "bottle.obj", process=False)
-    fresh = make_bottle_mesh()
-    assert saved.faces.shape == fresh.faces.shape
-    np.testing.assert_allclose(saved.vertices, fresh.vertices, atol=1e-8)
+def test_the_generator_makes_the_shipped_bottle_up_to_triangulation():
+    """Any manifold3d release: same solid (volume, area, centre of mass), deterministic."""
+    pytest.importorskip("manifold3d")
+    from skillplan.skills.bottle_mesh import make_bottle_mesh
+
+    fresh, shipped = make_bottle_mesh(), BottleGeometry.build().mesh
+    assert fresh.is_watertight and fresh.body_count == 1
+    assert fresh.volume == pytest.approx(shipped.volume, rel=1e-9)
+    assert fresh.area == pytest.approx(shipped.area, rel=1e-9)
+    np.testing.assert_allclose(fresh.center_mass, shipped.center_mass, atol=1e-9)
+    np.testing.assert_array_equal(fresh.vertices, make_bottle_mesh().vertices)
 
 
 def test_three_stable_poses_by_geometry_agree_with_trimesh():
-    mesh = make_bottle_mesh()
+    mesh = BottleGeometry.build().mesh
     poses = resting_poses(mesh, count=10)
     assert [p.name for p in poses] == list(POSE_NAMES)  # no other hull facet is stable
     np.testing.assert_allclose(poses[0].normal, [0, 0, -1], atol=1e-9)

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 import skillplan.cli  # registers collect
 import skillplan.cli.train  # noqa: F401 - registers train
+from skillplan._paths import TRAINING_DIR
 from skillplan.cli.common import app
 from skillplan.skills.checkpoint import load_model
 from skillplan.skills.dataset import DatasetError, load_dataset, manifest_digest
@@ -50,8 +51,19 @@ def test_config_errors_are_named(tmp_path: Path):
         load_config(bad)
     with pytest.raises(ValueError, match="does not exist"):
         load_config(tmp_path / "missing.toml")
+    with pytest.raises(ValueError, match=r"unknown training config 'mdn9'; shipped: .*mdn3"):
+        load_config("mdn9")
     with pytest.raises(ValueError, match="epochs must be a positive integer"):
         TrainConfig(epochs=0)
+
+
+def test_shipped_configs_resolve_by_name_from_any_directory(tmp_path: Path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    by_name = load_config("mdn3")
+    assert by_name == load_config(TRAINING_DIR / "mdn3.toml")
+    assert by_name[0]["hidden"] == (256, 256)
+    with pytest.raises(ValueError, match=r"did you mean --config tiny\?"):
+        load_config("training/tiny.toml")
 
 
 def test_tipping_height_is_the_quantile_of_toppling_heights():
