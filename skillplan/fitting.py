@@ -213,53 +213,67 @@ def fit_pose_mixture(
     quaternions: Tensor,
     k: int,
     *,
+    weights: Tensor | None = None,
     init: Tensor | None = None,
     iters: int = 100,
     tol: float = 1e-6,
     seed: int = 0,
     reg: float = 1e-6,
 ) -> PoseMixture:
-    """EM for a ``k``-component mixture of Gaussian x Bingham pose densities.
+    """EM for a ``k``-component mixture of Gaussian x Bingham pose densities, batched.
+
+    Every batch element is fitted on its own (one EM per element, run together);
+    this is the terminal fit of Monte Carlo chaining over a batch of plans (Sec. 8.5).
 
     Args:
-        positions: ``[N, 3]``.
-        quaternions: ``[N, 4]`` unit, xyzw.
+        positions: ``[..., N, 3]``.
+        quaternions: ``[..., N, 4]`` unit, xyzw.
         k: number of components.
-        init: optional initial labels ``[N]`` in ``0..k-1`` (default: k-means++ on
+        weights: optional non-negative sample weights ``[..., N]`` (uniform by default).
+        init: optional initial labels ``[..., N]`` in ``0..k-1`` (default: k-means++ on
             positions and quaternion axes, made sign-invariant by ``q q^T``).
         iters: maximum EM iterations.
-        tol: stop when the mean log-likelihood changes less than this.
+        tol: stop when every element's mean log-likelihood changes less than this.
         seed: seeds the initialisation.
         reg: added to position covariance diagonals.
+
+    Returns:
+        :class:`~skillplan.distributions.PoseMixture` with batch shape ``[...]``.
     """
     check_event_vector("positions", positions, 3)
     check_unit_quaternion("quaternions", quaternions)
     check_positive_int("k", k)
-    if positions.dim() != 2 or quaternions.shape != (len(positions), 4) or len(positions) < k:
-        raise ValueError("need positions [N, 3] and quaternions [N, 4] with N >= k")
+    n_pts = positions.shape[-2] if positions.dim() >= 2 else 0
+    if positions.dim() < 2 or quaternions.shape != (*positions.shape[:-1], 4) or n_pts < k:
+        raise ValueError("need positions [..., N, 3] and quaternions [..., N, 4] with N >= k")
+    w = None if weights is None else _normalised_weights(positions, weights)  # [..., N]
     if init is None:
         outer = (quaternions.unsqueeze(-1) * quaternions.unsqueeze(-2)).flatten(-2)
-        features = torch.cat([positions / positions.std(0).clamp_min(1e-9).mean(), outer], -1)
+        scale = positions.std(-2, keepdim=True).clamp_min(1e-9).mean(-1, keepdim=True)
+        features = torch.cat([positions / scale, outer], -1)
         centres = _kmeans_plus_plus(features, k, torch.Generator().manual_seed(seed))
         init = torch.cdist(features, centres).argmin(-1)
-    if init.shape != (len(positions),) or bool((init < 0).any() | (init >= k).any()):
-        raise ValueError(f"init must hold [N] labels in 0..{k - 1}")
-    resp = torch.nn.functional.one_hot(init.long(), k).mT.to(positions.dtype)  # [k, N]
-    pos_k = positions.expand(k, *positions.shape)
-    quat_k = quaternions.expand(k, *quaternions.shape)
-    previous = -math.inf
+    if init.shape != positions.shape[:-1] or bool((init < 0).any() | (init >= k).any()):
+        raise ValueError(f"init must hold [..., N] labels in 0..{k - 1}")
+    resp = torch.nn.functional.one_hot(init.long(), k).mT.to(positions.dtype)  # [..., k, N]
+    pos_k = positions.unsqueeze(-3).expand(*positions.shape[:-2], k, *positions.shape[-2:])
+    quat_k = quaternions.unsqueeze(-3).expand(*quaternions.shape[:-2], k, *quaternions.shape[-2:])
+    pose = torch.cat([positions, quaternions], -1).movedim(-2, 0)  # [N, ..., 7]
+    previous = torch.full(positions.shape[:-2], -math.inf, dtype=positions.dtype)
     mixture: PoseMixture | None = None
     for _ in range(iters):
-        resp = resp + 1e-12  # keeps empty components fittable
+        mass = resp + 1e-12  # keeps empty components fittable
+        if w is not None:
+            mass = mass * w.unsqueeze(-2)
         components = PoseGaussianBingham(
-            fit_gaussian(pos_k, resp, reg=reg), fit_bingham(quat_k, resp), validate_args=False
+            fit_gaussian(pos_k, mass, reg=reg), fit_bingham(quat_k, mass), validate_args=False
         )
-        mixture = PoseMixture(resp.sum(-1), components)
-        pose = torch.cat([positions, quaternions], -1)
-        log_joint = mixture.component_log_prob(pose)  # [N, k]
-        current = float(log_joint.logsumexp(-1).mean())
+        mixture = PoseMixture(mass.sum(-1), components)
+        log_joint = mixture.component_log_prob(pose).movedim(0, -2)  # [..., N, k]
+        log_lik = log_joint.logsumexp(-1)  # [..., N]
+        current = log_lik.mean(-1) if w is None else (w * log_lik).sum(-1)
         resp = log_joint.softmax(-1).mT
-        if abs(current - previous) < tol:
+        if bool(((current - previous).abs() < tol).all()):
             break
         previous = current
     assert mixture is not None

@@ -105,6 +105,22 @@ def sigma_point_expectation(
     return (values * weights).sum(-1)
 
 
+def _negative_log_density(a: Distribution, b: Distribution) -> Callable[[Tensor], Tensor]:
+    """``x [P, *a.batch, *event] -> -log b(x) [P, *batch]`` for points drawn from ``a``.
+
+    When ``b`` has more batch dimensions than ``a`` (one goal, a batch of fitted
+    beliefs), the points are given singleton dimensions so they broadcast.
+    """
+    extra = len(b.batch_shape) - len(a.batch_shape)
+
+    def fn(x: Tensor) -> Tensor:
+        if extra > 0:
+            x = x.reshape(x.shape[0], *([1] * extra), *x.shape[1:])
+        return -b.log_prob(x)
+
+    return fn
+
+
 def _monte_carlo(a: Distribution, b: Distribution, num_samples: int, seed: int) -> Tensor:
     check_positive_int("num_samples", num_samples)
     try:
@@ -116,7 +132,7 @@ def _monte_carlo(a: Distribution, b: Distribution, num_samples: int, seed: int) 
             f"cannot take an expectation under {type(a).__name__}: it cannot be sampled; "
             "swap the projection"
         ) from None
-    return -b.log_prob(x).mean(0)
+    return _negative_log_density(a, b)(x).mean(0)
 
 
 def _cross_entropy(
@@ -138,7 +154,7 @@ def _cross_entropy(
                 f"no closed-form cross-entropy for ({type(a).__name__}, {type(b).__name__})"
             )
     if method in ("auto", "unscented") and _is_gaussian_like(a):
-        return sigma_point_expectation(a, lambda x: -b.log_prob(x), beta)
+        return sigma_point_expectation(a, _negative_log_density(a, b), beta)
     if method == "unscented":
         raise ValueError(f"the unscented approximation needs a Gaussian, not {type(a).__name__}")
     return _monte_carlo(a, b, num_samples, seed)

@@ -6,6 +6,13 @@ rollout (eq. 20d-e) instead of being extra decision variables with equality
 constraints (the paper's direct transcription). Both have the same optima; the
 shooting form is smaller and every candidate it scores is dynamically consistent.
 Everything is batched: ``cost(actions [B, T, m]) -> [B]``.
+
+The belief is a Gaussian propagated by the unscented transform, or a set of
+particles chained through stochastic (e.g. learned) dynamics by Monte Carlo
+(Sec. 8.5, :mod:`skillplan.chaining`). Particles are scored as they are
+(``terminal="particles"``: the I-projection cross-entropy, exact for the
+empirical belief) or through a maximum-likelihood fit of the terminal particles
+(``terminal="fit"``), which every loss and projection of the registry accepts.
 """
 
 from __future__ import annotations
@@ -20,11 +27,15 @@ from torch.distributions import Distribution
 
 from skillplan._validation import check_choice, check_event_vector, check_positive_int
 from skillplan.distributions import Gaussian
+from skillplan.fitting import fit_gaussian
 from skillplan.losses import LOSSES, METHODS, PROJECTIONS, information_loss
 from skillplan.propagation import (
     BeliefTrajectory,
     Dynamics,
     GaussianBelief,
+    MonteCarloChain,
+    ParticleBelief,
+    ParticleTrajectory,
     Propagator,
     UnscentedTransform,
     robust_cholesky,
@@ -33,9 +44,18 @@ from skillplan.propagation import (
 
 GoalMap = Callable[[Tensor], Tensor]
 RunningCost = Callable[[Tensor, Tensor], Tensor]
-Constraint = Callable[[BeliefTrajectory, Tensor], Tensor]
+TerminalCost = Callable[[Tensor], Tensor]
+TerminalFit = Callable[[Tensor, Tensor], Distribution]
+Trajectory = BeliefTrajectory | ParticleTrajectory
+Constraint = Callable[[Trajectory, Tensor], Tensor]
 
 LOSS_METHODS = (*METHODS, "sigma_points")
+TERMINALS = ("particles", "fit")
+
+
+def fit_gaussian_terminal(x: Tensor, weights: Tensor) -> Distribution:
+    """The default terminal fit: the maximum-likelihood Gaussian of ``x [..., S, d]``."""
+    return fit_gaussian(x, weights, reg=1e-9)
 
 
 class StateConstraint:
@@ -55,7 +75,7 @@ class StateConstraint:
         self.on = check_choice("constraint target", on, ("sigma_points", "mean"))
         self.steps = check_choice("constraint steps", steps, ("all", "terminal"))
 
-    def __call__(self, trajectory: BeliefTrajectory, actions: Tensor) -> Tensor:
+    def __call__(self, trajectory: Trajectory, actions: Tensor) -> Tensor:
         pts = (
             trajectory.sigma_points if self.on == "sigma_points" else trajectory.means[..., None, :]
         )
@@ -81,7 +101,7 @@ class Evaluation:
     goal_loss: Tensor
     running_cost: Tensor
     constraints: Tensor
-    trajectory: BeliefTrajectory
+    trajectory: Trajectory
 
     def select(self, i: int) -> Evaluation:
         """Sequence ``i`` of the batch, kept as a batch of one."""
@@ -106,8 +126,10 @@ class Problem:
     """Plan ``T`` actions so the terminal belief matches a goal distribution.
 
     Args:
-        dynamics: noise-free dynamics with process noise (:class:`Dynamics`).
-        initial_belief: Gaussian belief over the state, batch ``[]``.
+        dynamics: noise-free dynamics with process noise (:class:`Dynamics`); for a
+            particle belief only its ``sample_step`` is used (a learned model).
+        initial_belief: Gaussian belief over the state, or a :class:`ParticleBelief`
+            (``[S, n]`` particles), batch ``[]``.
         goal: goal distribution over the goal space (state space, or the image of
             ``goal_map``).
         horizon: number of actions ``T``.
@@ -115,14 +137,23 @@ class Problem:
         projection: ``"I"`` (``E_q[-log p]``) or ``"M"`` (``E_p[-log q]``).
         goal_map: maps states ``[..., n]`` into the goal space ``[..., d]`` (car
             position, arm end-effector pose); pushed through with sigma points.
-        running_cost: ``c(x [..., n], u [..., m]) -> [...]``, averaged over sigma points.
+        running_cost: ``c(x [..., n], u [..., m]) -> [...]`` at steps ``0..T-1``,
+            averaged over sigma points (or particles).
+        terminal_cost: ``c(x [..., n]) -> [...]`` at step ``T``, averaged likewise.
         constraints: callables ``(trajectory, actions [B, T, m]) -> [B, c]``, ``<= 0``.
         action_bounds: ``(low [m], high [m])``.
-        propagator: belief propagation (default unscented, ``beta = 2``).
+        propagator: belief propagation (default: unscented with ``beta = 2`` for a
+            Gaussian, :class:`MonteCarloChain` for particles).
         loss_method: ``"auto"``, ``"closed"``, ``"unscented"``, ``"monte_carlo"``, or
             ``"sigma_points"`` (score the terminal sigma points mapped by
             ``goal_map`` under the goal directly; needed for goals over poses).
         goal_weight: multiplies the goal loss.
+        terminal: for particle beliefs, ``"particles"`` (score the terminal particles
+            under the goal: the I-projection cross-entropy only) or ``"fit"`` (score
+            ``terminal_fit`` of them: any loss and projection).
+        terminal_fit: ``fit(x [B, S, d], weights [B, S]) -> Distribution`` with batch
+            ``[B]``, a maximum-likelihood fit in the goal space (default
+            :func:`fit_gaussian_terminal`; e.g. a pose mixture for pose goals).
     """
 
     def __init__(
@@ -137,12 +168,40 @@ class Problem:
         running_cost: RunningCost | None = None,
         constraints: Sequence[Constraint] = (),
         action_bounds: tuple[Tensor, Tensor] | None = None,
-        propagator: Propagator | None = None,
+        propagator: Propagator | MonteCarloChain | None = None,
         loss_method: str = "auto",
         goal_weight: float = 1.0,
+        terminal_cost: TerminalCost | None = None,
+        terminal: str = "particles",
+        terminal_fit: TerminalFit | None = None,
     ) -> None:
-        if not isinstance(initial_belief, Gaussian) or initial_belief.batch_shape != ():
-            raise ValueError("initial_belief must be an unbatched Gaussian")
+        if not isinstance(initial_belief, (Gaussian, ParticleBelief)):
+            raise TypeError(
+                f"initial_belief must be a Gaussian or a ParticleBelief, "
+                f"not {type(initial_belief).__name__}"
+            )
+        if initial_belief.batch_shape != ():
+            raise ValueError("initial_belief must be unbatched")
+        self.particles = isinstance(initial_belief, ParticleBelief)
+        self.terminal = check_choice("terminal", terminal, TERMINALS)
+        if self.particles:
+            propagator = propagator or MonteCarloChain()
+            if not isinstance(propagator, MonteCarloChain):
+                raise ValueError("a particle belief is propagated by MonteCarloChain")
+            if loss_method == "sigma_points":
+                raise ValueError("loss_method 'sigma_points' needs a Gaussian belief")
+            if terminal == "particles" and (loss != "ce" or projection != "I"):
+                raise ValueError(
+                    f"terminal='particles' gives the I-projection cross-entropy only (particles "
+                    f"have no density for loss={loss!r}, projection={projection!r}); "
+                    "use terminal='fit'"
+                )
+        elif isinstance(propagator, MonteCarloChain):
+            raise ValueError("MonteCarloChain propagates a ParticleBelief, not a Gaussian")
+        elif terminal != "particles" or terminal_fit is not None:
+            raise ValueError("terminal and terminal_fit apply to particle beliefs only")
+        self.terminal_fit = terminal_fit or fit_gaussian_terminal
+        self.terminal_cost = terminal_cost
         self.dynamics = dynamics
         self.initial_belief = initial_belief
         self.goal = goal
@@ -160,7 +219,7 @@ class Problem:
         self.goal_map = goal_map
         self.running_cost = running_cost
         self.constraints = tuple(constraints)
-        self.propagator: Propagator = propagator or UnscentedTransform(2.0)
+        self.propagator: Propagator | MonteCarloChain = propagator or UnscentedTransform(2.0)
         self.goal_weight = float(goal_weight)
         self.state_dim = initial_belief.event_shape[0]
         self.action_dim = dynamics.action_dim
@@ -180,12 +239,11 @@ class Problem:
         check_event_vector("action high bound", high, self.action_dim)
         if not bool((high > low).all()):
             raise ValueError("action bounds need high > low")
-        dtype = self.initial_belief.loc.dtype
-        return low.to(dtype), high.to(dtype)
+        return low.to(self.dtype), high.to(self.dtype)
 
     @property
     def dtype(self) -> torch.dtype:
-        return self.initial_belief.loc.dtype
+        return self.initial_belief.mean.dtype
 
     def clip(self, actions: Tensor) -> Tensor:
         """Clamp ``actions [..., T, m]`` to the action bounds."""
@@ -210,8 +268,16 @@ class Problem:
         mean, cov = self._goal_transform.transform(self.goal_map(points), weights)
         return GaussianBelief(mean, robust_cholesky(cov), validate_args=False)
 
-    def goal_loss(self, terminal: GaussianBelief) -> Tensor:
+    def goal_loss(self, terminal: GaussianBelief | ParticleBelief) -> Tensor:
         """Information-theoretic loss between the terminal belief and the goal, ``[B]``."""
+        if isinstance(terminal, ParticleBelief):
+            x = terminal.samples if self.goal_map is None else self.goal_map(terminal.samples)
+            q: Distribution = (
+                ParticleBelief(x, terminal.log_weights)
+                if self.terminal == "particles"
+                else self.terminal_fit(x, terminal.weights)
+            )
+            return information_loss(self.loss, q, self.goal, self.projection, self.loss_method)
         if self.loss_method == "sigma_points":
             points, weights = self._goal_transform.sigma_points(terminal)  # [B, P, n]
             mapped = points if self.goal_map is None else self.goal_map(points)
@@ -220,19 +286,32 @@ class Problem:
         q = self.goal_belief(terminal)
         return information_loss(self.loss, q, self.goal, self.projection, self.loss_method)
 
-    def expected_running_cost(self, trajectory: BeliefTrajectory, actions: Tensor) -> Tensor:
-        """sum_t sum_i w_i c(x_t^i, u_t) over sigma points of steps ``0..T-1`` (eq. 20b)."""
-        if self.running_cost is None:
-            return actions.new_zeros(actions.shape[:-2])
-        # [B, T, P, n]; a contiguous copy is cheaper than user costs on a strided view
-        points = trajectory.sigma_points[..., :-1, :, :].contiguous()
-        values = self.running_cost(points, actions.unsqueeze(-2))  # [B, T, P]
-        return (values * trajectory.weights).sum((-2, -1))
+    def expected_running_cost(self, trajectory: Trajectory, actions: Tensor) -> Tensor:
+        """sum_t sum_i w_i c(x_t^i, u_t) over the points of steps ``0..T-1`` (eq. 20b),
+        plus ``sum_i w_i c_T(x_T^i)``; points are sigma points or particles."""
+        total = actions.new_zeros(actions.shape[:-2])
+        if self.running_cost is not None:
+            # [B, T, P, n]; a contiguous copy is cheaper than user costs on a strided view
+            points = trajectory.sigma_points[..., :-1, :, :].contiguous()
+            values = self.running_cost(points, actions.unsqueeze(-2))  # [B, T, P]
+            total = total + (values * trajectory.weights).sum((-2, -1))
+        if self.terminal_cost is not None:
+            values = self.terminal_cost(trajectory.sigma_points[..., -1, :, :])  # [B, P]
+            total = total + (values * trajectory.weights).sum(-1)
+        return total
 
-    def evaluate(self, actions: Tensor) -> Evaluation:
-        """Roll out and score ``actions [B, T, m]``."""
+    def rollout(self, actions: Tensor, generator: torch.Generator | None = None) -> Trajectory:
+        """Beliefs along ``actions [B, T, m]``; ``generator`` drives Monte Carlo chaining."""
+        if isinstance(self.propagator, MonteCarloChain):
+            assert isinstance(self.initial_belief, ParticleBelief)
+            return self.propagator.rollout(self.initial_belief, actions, self.dynamics, generator)
+        assert isinstance(self.initial_belief, Gaussian)
+        return rollout(self.initial_belief, actions, self.dynamics, self.propagator)
+
+    def evaluate(self, actions: Tensor, generator: torch.Generator | None = None) -> Evaluation:
+        """Roll out and score ``actions [B, T, m]`` (``generator``: see :meth:`rollout`)."""
         actions = self.check_actions(actions)
-        trajectory = rollout(self.initial_belief, actions, self.dynamics, self.propagator)
+        trajectory = self.rollout(actions, generator)
         goal_loss = self.goal_weight * self.goal_loss(trajectory.terminal)
         running = self.expected_running_cost(trajectory, actions)
         values = [c(trajectory, actions) for c in self.constraints]

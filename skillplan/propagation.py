@@ -8,20 +8,21 @@ through noise-free dynamics and refits a Gaussian, adding the process noise
 The pieces live in their own modules and are re-exported here:
 :mod:`skillplan.dynamics` (``Dynamics``, ``LinearDynamics``),
 :mod:`skillplan.beliefs` (``GaussianBelief``, ``ParticleBelief``) and
-:mod:`skillplan.propagators` (``UnscentedTransform``, ``MeanOnly``, ``Propagator``).
+:mod:`skillplan.propagators` (``UnscentedTransform``, ``MeanOnly``, ``Propagator``) and
+:mod:`skillplan.chaining` (``MonteCarloChain``, ``ParticleTrajectory``, ``chain_samples``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Protocol
 
 import torch
 from torch import Tensor
 
 from skillplan._validation import check_finite
 from skillplan.beliefs import GaussianBelief, ParticleBelief
+from skillplan.chaining import MonteCarloChain, ParticleTrajectory, chain_samples
 from skillplan.distributions import Gaussian
 from skillplan.dynamics import Dynamics, LinearDynamics
 from skillplan.propagators import (
@@ -110,65 +111,18 @@ def rollout(
     return BeliefTrajectory(means, trils, propagator)
 
 
-def sample_rollouts(
-    x0: Tensor, actions: Tensor, dynamics: Dynamics, generator: torch.Generator | None = None
-) -> Tensor:
-    """Stochastic rollouts from initial states ``x0 [..., S, n]`` under ``actions [..., T, m]``.
-
-    ``actions`` broadcast over the ``S`` rollouts. Returns states ``[..., S, T + 1, n]``.
-    """
-    check_finite("x0", x0)
-    x, states = x0, [x0]
-    for t in range(actions.shape[-2]):
-        x = dynamics.sample_step(x, actions[..., t, :].unsqueeze(-2), generator)
-        states.append(x)
-    return torch.stack(states, -2)
-
-
-class SkillModel(Protocol):
-    """A learned probabilistic skill-effect model ``x' ~ p(x' | x, params)``."""
-
-    def sample(self, x: Tensor, params: Tensor, generator: torch.Generator | None) -> Tensor: ...
-
-
-def monte_carlo_chain(
-    x0_samples: Tensor,
-    params_seq: Tensor,
-    model: SkillModel,
-    generator: torch.Generator | None = None,
-) -> Tensor:
-    """Chain particles through a learned model: sample, predict, sample again (Sec. 8.5).
-
-    Args:
-        x0_samples: initial particles ``[..., S, n]``.
-        params_seq: skill parameters per step ``[..., T, p]``, shared by the particles.
-        model: draws one successor per particle, ``sample(x [..., S, n],
-            params [..., 1, p], generator) -> [..., S, n]``.
-
-    Returns:
-        Particles at every step, ``[..., T + 1, S, n]``.
-    """
-    check_finite("x0_samples", x0_samples)
-    check_finite("params_seq", params_seq)
-    x, out = x0_samples, [x0_samples]
-    for t in range(params_seq.shape[-2]):
-        x = model.sample(x, params_seq[..., t, :].unsqueeze(-2), generator)
-        out.append(x)
-    return torch.stack(out, -3)
-
-
 __all__ = [
     "BeliefTrajectory",
     "Dynamics",
     "GaussianBelief",
     "LinearDynamics",
     "MeanOnly",
+    "MonteCarloChain",
     "ParticleBelief",
+    "ParticleTrajectory",
     "Propagator",
-    "SkillModel",
     "UnscentedTransform",
-    "monte_carlo_chain",
+    "chain_samples",
     "robust_cholesky",
     "rollout",
-    "sample_rollouts",
 ]

@@ -14,11 +14,11 @@ from skillplan.propagation import (
     GaussianBelief,
     LinearDynamics,
     MeanOnly,
+    MonteCarloChain,
     ParticleBelief,
     UnscentedTransform,
-    monte_carlo_chain,
+    chain_samples,
     rollout,
-    sample_rollouts,
 )
 
 D = torch.float64
@@ -212,8 +212,8 @@ def test_mean_only_propagates_noise_free_mean():
     torch.testing.assert_close(traj.covariances[-1], belief.covariance_matrix)
 
 
-def test_sample_rollouts_match_the_propagated_belief():
-    """Linear-Gaussian: empirical mean/cov of rollouts -> the exact belief (MC tolerance)."""
+def test_chained_particles_match_the_propagated_belief():
+    """Linear-Gaussian: empirical mean/cov of chained particles -> the exact belief (MC)."""
     A = torch.tensor([[1.0, 0.1], [0.0, 1.0]], dtype=D)
     B = torch.tensor([[0.0], [0.1]], dtype=D)
     dyn = LinearDynamics(A, B, 0.01 * torch.eye(2, dtype=D))
@@ -222,28 +222,33 @@ def test_sample_rollouts_match_the_propagated_belief():
     traj = rollout(belief, actions, dyn)
     gen = torch.Generator().manual_seed(1)  # not the global seed: x0 and noise independent
     x0 = belief.sample((100_000,))
-    states = sample_rollouts(x0, actions, dyn, gen)
-    assert states.shape == (100_000, 11, 2)
-    final = states[:, -1]
-    torch.testing.assert_close(final.mean(0), traj.means[-1], atol=5e-3, rtol=0)
-    torch.testing.assert_close(torch.cov(final.T), traj.covariances[-1], atol=5e-3, rtol=0.03)
+    chained = MonteCarloChain().rollout(ParticleBelief(x0), actions, dyn, gen)
+    assert chained.particles.shape == (11, 100_000, 2)
+    final = chained.terminal
+    # sd of the mean ~ sqrt(0.08 / 1e5) ~ 1e-3; of a covariance entry ~ 0.08 * sqrt(2e-5)
+    torch.testing.assert_close(final.mean, traj.means[-1], atol=5e-3, rtol=0)
+    torch.testing.assert_close(final.covariance_matrix, traj.covariances[-1], atol=5e-3, rtol=0.03)
+    torch.testing.assert_close(chained.means, traj.means, atol=5e-3, rtol=0)
 
 
-class NoisyShift:
+class NoisyShift(LinearDynamics):
     """A 'learned model' stand-in: x' = x + params + 0.1 eps."""
 
-    def sample(self, x, params, generator):
-        eps = torch.randn(x.shape, generator=generator, dtype=x.dtype)
-        return x + params + 0.1 * eps
+    def __init__(self) -> None:
+        super().__init__(torch.eye(2, dtype=D), torch.eye(2, dtype=D))
+
+    def sample_step(self, x, u, generator=None):
+        eps = torch.randn(torch.broadcast_shapes(x.shape, u.shape), generator=generator, dtype=D)
+        return x + u + 0.1 * eps
 
 
 def test_monte_carlo_chain_matches_direct_two_step_sampling():
-    x0 = torch.zeros(3, 50, 2, dtype=D)  # 3 plans x 50 particles
+    x0 = torch.zeros(50, 2, dtype=D)  # 50 particles, shared by 3 plans
     params = torch.randn(3, 2, 2, dtype=D)
-    out = monte_carlo_chain(x0, params, NoisyShift(), torch.Generator().manual_seed(7))
+    out = chain_samples(x0, params, NoisyShift(), torch.Generator().manual_seed(7))
     gen = torch.Generator().manual_seed(7)
-    step1 = x0 + params[:, 0:1] + 0.1 * torch.randn(x0.shape, generator=gen, dtype=D)
-    step2 = step1 + params[:, 1:2] + 0.1 * torch.randn(x0.shape, generator=gen, dtype=D)
+    step1 = x0 + params[:, 0:1] + 0.1 * torch.randn(3, 50, 2, generator=gen, dtype=D)
+    step2 = step1 + params[:, 1:2] + 0.1 * torch.randn(3, 50, 2, generator=gen, dtype=D)
     assert out.shape == (3, 3, 50, 2)
     torch.testing.assert_close(out[:, 1], step1)
     torch.testing.assert_close(out[:, 2], step2)

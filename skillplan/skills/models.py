@@ -105,7 +105,7 @@ class MixtureDensityNetwork(SkillEffectModel):
     otherwise (see :mod:`skillplan.skills.se3` for the measure and its caveat);
     the loss is its negative mean, the NLL of eq. L_MDN under this measure.
 
-    Satisfies :class:`skillplan.propagation.SkillModel` (``sample``).
+    Its ``sample`` is the step that Monte Carlo chaining takes (:mod:`skillplan.chaining`).
     """
 
     _PER_COMPONENT = 1 + 3 + 6 + 21

@@ -10,8 +10,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from skillplan.planning import Evaluation, Problem
-from skillplan.propagation import BeliefTrajectory
+from skillplan.planning import Evaluation, Problem, Trajectory
 
 
 @dataclass
@@ -34,7 +33,7 @@ class Plan:
     cost: float
     goal_loss: float
     max_violation: float
-    trajectory: BeliefTrajectory
+    trajectory: Trajectory
     history: list[float]
     wall_time_s: float
     iterations: int
@@ -72,7 +71,7 @@ class Solver(ABC):
         final = result.evaluation
         if final is None:
             with torch.no_grad():
-                final = problem.evaluate(result.actions.unsqueeze(0))
+                final = problem.evaluate(result.actions.unsqueeze(0), generator)
         return Plan(
             actions=result.actions.detach(),
             cost=float(final.cost[0]),

@@ -61,7 +61,7 @@ class CEM(Solver):
         with torch.no_grad():
             for _ in range(self.iterations):
                 samples = cem_sample(mean, std, self.num_samples, generator, problem.clip)
-                ev = problem.evaluate(samples)
+                ev = problem.evaluate(samples, generator)
                 scores = penalised(ev.cost, ev.constraints, self.penalty)
                 mean, std, elite_idx = cem_refit(
                     mean, std, samples, scores, self.num_elites, self.smoothing, self.min_variance

@@ -99,6 +99,11 @@ class GradientSolver(Solver):
         self.tolerance = tolerance
 
     def _solve(self, problem: Problem, init: Tensor, generator: torch.Generator) -> SolverResult:
+        if problem.particles:
+            raise ValueError(
+                "GradientSolver needs a deterministic (unscented) problem; a particle belief "
+                "is scored by sampling: use CEM or MPPI"
+            )
         d = _Derivatives(problem)
         x0 = init.detach().double().flatten().numpy()
         bounds = None

@@ -73,7 +73,7 @@ class MPPI(Solver):
                 noise[0] = 0
                 samples = problem.clip(mean + noise)
                 noise = samples - mean
-                ev = problem.evaluate(samples)
+                ev = problem.evaluate(samples, generator)
                 # NaN/inf costs (diverged rollouts) get a finite but hopeless score
                 scores = torch.nan_to_num(
                     penalised(ev.cost, ev.constraints, self.penalty), nan=1e30, posinf=1e30

@@ -18,7 +18,7 @@ from torch import Tensor
 from torch.distributions import Distribution
 
 from skillplan.planning import Evaluation, GoalMap, Problem
-from skillplan.propagation import Dynamics, GaussianBelief, Propagator, rollout
+from skillplan.propagation import Dynamics, GaussianBelief, MonteCarloChain, Propagator, rollout
 
 STATE_DIM = 6
 LAUNCH_DIM = 3  # (s, v_1, v_2)
@@ -240,9 +240,10 @@ class LaunchProblem(Problem):
         """Launched states ``[..., 6]`` of launch parameters ``[..., 3]``."""
         return self.ball.launch_state(self.segment.point(actions[..., 0]), self.velocity(actions))
 
-    def evaluate(self, actions: Tensor) -> Evaluation:
+    def evaluate(self, actions: Tensor, generator: torch.Generator | None = None) -> Evaluation:
         """Launch, roll out ``steps`` passive steps and score ``actions [B, 1, 3]``."""
         actions = self.check_actions(actions)
+        assert not isinstance(self.propagator, MonteCarloChain)
         x0 = self.launch(actions[..., 0, :])  # [B, 6]
         belief0 = GaussianBelief(x0, self.launch_tril.expand(*x0.shape, 6), validate_args=False)
         passive = x0.new_zeros(*x0.shape[:-1], self.steps, 0)

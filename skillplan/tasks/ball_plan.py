@@ -12,7 +12,7 @@ from tqdm import tqdm
 from skillplan.distributions import Dirac, Gaussian
 from skillplan.fitting import fit_gaussian
 from skillplan.losses import kl_divergence
-from skillplan.propagation import MeanOnly, UnscentedTransform, sample_rollouts
+from skillplan.propagation import MeanOnly, UnscentedTransform, chain_samples
 from skillplan.solvers import CEM
 from skillplan.tasks.ball_config import POINT_OBJECTIVES, Config
 from skillplan.tasks.ball_dynamics import (
@@ -156,7 +156,7 @@ def plan_and_evaluate(config: Config, *, seed: int = 0, progress: bool = False) 
         gen,
     ).reshape(len(goals), c.per_plan_rollouts, 6)
     passive = x0.new_zeros(len(goals), c.horizon, 0)
-    rollouts = sample_rollouts(x0, passive, scene.dynamics, gen)  # [P, R, H + 1, 6]
+    rollouts = chain_samples(x0, passive, scene.dynamics, gen).movedim(-3, -2)  # [P, R, H + 1, 6]
     fit = fit_gaussian(position(rollouts[:, :, -1]).reshape(-1, 2))
     kl = float(kl_divergence(fit, scene.goal, "I"))
     return Outcome(

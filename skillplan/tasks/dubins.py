@@ -329,6 +329,7 @@ def run(
         setup = build(config, seed)
         plan, route, attempts = solve(config, setup, seed=seed, progress=progress)
     traj = plan.trajectory
+    assert isinstance(traj, BeliefTrajectory)  # an unscented plan
     mean = traj.means[-1, :2].numpy()
     cov = traj.covariances[-1, :2, :2].numpy()
     cov = 0.5 * (cov + cov.T)

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
-from skillplan.propagation import monte_carlo_chain
+from skillplan.propagation import Dynamics, chain_samples
 from skillplan.skills import se3
 from skillplan.skills.checkpoint import CHECKPOINT_FORMAT, load_model, save_model
 from skillplan.skills.models import (
@@ -201,17 +201,27 @@ def test_seeded_components_start_at_distinct_outcomes():
     torch.testing.assert_close(mix.loc[0, 1], dp[0] * s)
 
 
-def test_sample_broadcasts_for_monte_carlo_chain():
-    model = small_model()
-    x0 = random_poses(5, 10).reshape(1, 5, 7).expand(3, 5, 7).float()  # [plans, particles, 7]
+class _ModelDynamics(Dynamics):
+    """The model as stochastic dynamics: state a pose [7], action an object-frame push [14]."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+
+    def sample_step(self, x, u, generator=None):
+        return self.model.sample(x, u, generator)
+
+
+def test_sample_broadcasts_for_monte_carlo_chaining():
+    model = _ModelDynamics(small_model())
+    x0 = random_poses(5, 10).float()  # [particles, 7]
     params = torch.cat([random_poses(6, 11), random_poses(6, 12)], -1).reshape(3, 2, 14).float()
-    out = monte_carlo_chain(x0, params, model, torch.Generator().manual_seed(0))
-    assert out.shape == (3, 3, 5, 7) and out.dtype == torch.float32
+    out = chain_samples(x0, params, model, torch.Generator().manual_seed(0))
+    assert out.shape == (3, 3, 5, 7) and out.dtype == torch.float32  # [plans, steps, particles]
     torch.testing.assert_close(out[:, :, :, 3:].norm(dim=-1), torch.ones(3, 3, 5))
-    again = monte_carlo_chain(x0, params, model, torch.Generator().manual_seed(0))
+    again = chain_samples(x0, params, model, torch.Generator().manual_seed(0))
     assert torch.equal(out, again)
-    reg = small_model(spec=ModelSpec(kind="regressor", components=1, hidden=(16,)))
-    assert monte_carlo_chain(x0.double(), params.double(), reg).shape == (3, 3, 5, 7)
+    reg = _ModelDynamics(small_model(spec=ModelSpec(kind="regressor", components=1, hidden=(16,))))
+    assert chain_samples(x0.double(), params.double(), reg).shape == (3, 3, 5, 7)
 
 
 def test_regressor_loss_is_position_l2_plus_geodesic_angle():

@@ -11,7 +11,7 @@ import typer
 from typer.testing import CliRunner
 
 from skillplan.fitting import fit_gaussian
-from skillplan.propagation import GaussianBelief, UnscentedTransform, rollout, sample_rollouts
+from skillplan.propagation import GaussianBelief, UnscentedTransform, chain_samples, rollout
 from skillplan.tasks import ball
 from skillplan.tasks.ball_dynamics import (
     BallDynamics,
@@ -172,8 +172,8 @@ def test_unscented_prediction_matches_rollouts_through_the_amplifier() -> None:
     traj = rollout(belief0, x0.new_zeros(40, 0), dyn, UnscentedTransform(2.0))
     gen = torch.Generator().manual_seed(0)
     starts = x0 + 1e-3 * torch.randn(4000, 6, generator=gen, dtype=F64)
-    xs = sample_rollouts(starts, x0.new_zeros(40, 0), dyn, gen)
-    fit = fit_gaussian(position(xs[:, -1]))
+    xs = chain_samples(starts, x0.new_zeros(40, 0), dyn, gen)  # [41, 4000, 6]
+    fit = fit_gaussian(position(xs[-1]))
     assert torch.allclose(position(traj.means[-1]), fit.loc, atol=0.02)
     predicted_std = traj.covariances[-1, :2, :2].diagonal().sqrt()
     assert predicted_std.tolist() == pytest.approx(
