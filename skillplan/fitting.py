@@ -19,7 +19,7 @@ from skillplan.distributions import (
     PoseGaussianBingham,
     PoseMixture,
     bingham_log_normalizer,
-    bingham_moment_derivatives,
+    bingham_log_normalizer_derivatives,
 )
 
 
@@ -164,18 +164,11 @@ def _bingham_concentrations(s: Tensor, iters: int = 50) -> Tensor:
 
     current = objective(z)
     for _ in range(iters):
-        with torch.enable_grad():
-            full = torch.cat([z, zero], -1).requires_grad_(True)
-            grad_full = bingham_moment_derivatives(full)
-            rows = [
-                torch.autograd.grad(grad_full[..., i].sum(), full, retain_graph=True)[0]
-                for i in range(3)
-            ]
-            hess = torch.stack(rows, -2)[..., :3]  # Cov of the sufficient statistics, [..., 3, 3]
-        grad = (s[..., :3] - grad_full[..., :3]).detach()  # ascent direction of the objective
+        _, grad_full, hess_full = bingham_log_normalizer_derivatives(torch.cat([z, zero], -1))
+        grad = s[..., :3] - grad_full[..., :3]  # ascent direction of the objective
+        hess = hess_full[..., :3, :3]  # Cov of the sufficient statistics
         eye = torch.eye(3, dtype=z.dtype)
-        step = torch.linalg.solve(hess.detach() + 1e-12 * eye, grad.unsqueeze(-1))
-        step = step.squeeze(-1)
+        step = torch.linalg.solve(hess + 1e-12 * eye, grad.unsqueeze(-1)).squeeze(-1)
         scale = torch.ones_like(current)
         for _ in range(30):  # backtracking: accept where the likelihood does not drop
             trial = (z + scale.unsqueeze(-1) * step).clamp(-_Z_FLOOR, 0.0)
@@ -186,7 +179,10 @@ def _bingham_concentrations(s: Tensor, iters: int = 50) -> Tensor:
             scale = torch.where(ok, scale, scale / 2)
         z = torch.where(ok.unsqueeze(-1), trial, z)
         current = torch.where(ok, value, current)
-        if float(grad.abs().max()) < 1e-9:
+        # converged where the gradient vanishes, or points out of the box [-floor, 0]
+        at_floor = (z <= -_Z_FLOOR) & (grad < 0)
+        at_zero = (z >= 0) & (grad > 0)
+        if float(torch.where(at_floor | at_zero, 0.0, grad).abs().max()) < 1e-9:
             break
     return torch.cat([z, zero], -1)
 

@@ -44,7 +44,7 @@ from skillplan.propagation import (
 
 GoalMap = Callable[[Tensor], Tensor]
 RunningCost = Callable[[Tensor, Tensor], Tensor]
-TerminalCost = Callable[[Tensor], Tensor]
+StateCost = Callable[[Tensor], Tensor]
 TerminalFit = Callable[[Tensor, Tensor], Distribution]
 Trajectory = BeliefTrajectory | ParticleTrajectory
 Constraint = Callable[[Trajectory, Tensor], Tensor]
@@ -139,7 +139,8 @@ class Problem:
             position, arm end-effector pose); pushed through with sigma points.
         running_cost: ``c(x [..., n], u [..., m]) -> [...]`` at steps ``0..T-1``,
             averaged over sigma points (or particles).
-        terminal_cost: ``c(x [..., n]) -> [...]`` at step ``T``, averaged likewise.
+        state_cost: ``c(x [..., n]) -> [...]`` of every state the actions reach (steps
+            ``1..T``), averaged likewise (e.g. a collision depth of the predicted state).
         constraints: callables ``(trajectory, actions [B, T, m]) -> [B, c]``, ``<= 0``.
         action_bounds: ``(low [m], high [m])``.
         propagator: belief propagation (default: unscented with ``beta = 2`` for a
@@ -159,7 +160,7 @@ class Problem:
     def __init__(
         self,
         dynamics: Dynamics,
-        initial_belief: Gaussian,
+        initial_belief: Gaussian | ParticleBelief,
         goal: Distribution,
         horizon: int,
         loss: str = "ce",
@@ -171,7 +172,7 @@ class Problem:
         propagator: Propagator | MonteCarloChain | None = None,
         loss_method: str = "auto",
         goal_weight: float = 1.0,
-        terminal_cost: TerminalCost | None = None,
+        state_cost: StateCost | None = None,
         terminal: str = "particles",
         terminal_fit: TerminalFit | None = None,
     ) -> None:
@@ -201,7 +202,7 @@ class Problem:
         elif terminal != "particles" or terminal_fit is not None:
             raise ValueError("terminal and terminal_fit apply to particle beliefs only")
         self.terminal_fit = terminal_fit or fit_gaussian_terminal
-        self.terminal_cost = terminal_cost
+        self.state_cost = state_cost
         self.dynamics = dynamics
         self.initial_belief = initial_belief
         self.goal = goal
@@ -288,16 +289,17 @@ class Problem:
 
     def expected_running_cost(self, trajectory: Trajectory, actions: Tensor) -> Tensor:
         """sum_t sum_i w_i c(x_t^i, u_t) over the points of steps ``0..T-1`` (eq. 20b),
-        plus ``sum_i w_i c_T(x_T^i)``; points are sigma points or particles."""
+        plus ``sum_t sum_i w_i c_x(x_t^i)`` over steps ``1..T``; points are sigma points
+        or particles."""
         total = actions.new_zeros(actions.shape[:-2])
         if self.running_cost is not None:
             # [B, T, P, n]; a contiguous copy is cheaper than user costs on a strided view
             points = trajectory.sigma_points[..., :-1, :, :].contiguous()
             values = self.running_cost(points, actions.unsqueeze(-2))  # [B, T, P]
             total = total + (values * trajectory.weights).sum((-2, -1))
-        if self.terminal_cost is not None:
-            values = self.terminal_cost(trajectory.sigma_points[..., -1, :, :])  # [B, P]
-            total = total + (values * trajectory.weights).sum(-1)
+        if self.state_cost is not None:
+            values = self.state_cost(trajectory.sigma_points[..., 1:, :, :])  # [B, T, P]
+            total = total + (values * trajectory.weights).sum((-2, -1))
         return total
 
     def rollout(self, actions: Tensor, generator: torch.Generator | None = None) -> Trajectory:

@@ -63,6 +63,28 @@ def solve(
     reduced: Annotated[
         bool, typer.Option(help="Tiny search settings for tests and smoke runs.")
     ] = False,
+    loss: Annotated[
+        str, typer.Option(help="Goal loss: ce (cross-entropy) or kl.", metavar="ce|kl")
+    ] = "ce",
+    projection: Annotated[
+        str, typer.Option(help="I (E_belief[-log goal]) or M (E_goal[-log belief]).", metavar="I|M")
+    ] = "I",
+    terminal: Annotated[
+        str,
+        typer.Option(
+            help="Score the predicted particles (particles) or a pose mixture fitted to them "
+            "(fit; needed for kl and M).",
+            metavar="particles|fit",
+        ),
+    ] = "particles",
+    replan: Annotated[
+        bool,
+        typer.Option(
+            "--replan",
+            help="Closed loop with --execute: observe the object after each push and "
+            "re-plan the rest.",
+        ),
+    ] = False,
     progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
     seed: SeedOption = 0,
     device: DeviceOption = "cpu",
@@ -77,8 +99,9 @@ def solve(
     the learned push model (cross-entropy of the goal under the predicted
     particles plus collision costs), keeps the shortest plan predicted to succeed,
     and with --execute N runs it N times in PyBullet under the data's domain
-    randomisation. Prints scene, steps, predicted_cross_entropy,
-    executed_success_rate and wall_time_s.
+    randomisation (--replan: closed loop, re-planning after each push). Prints
+    scene, steps, predicted_success, accepted (false, with a warning, below
+    --accept), executed_success_rate and wall_time_s.
 
     Examples:
 
@@ -89,6 +112,10 @@ def solve(
       skillplan solve --scene my-cabinet.toml --max-steps 3 --figure plan.png
 
       skillplan solve --reduced --execute 2 --no-progress
+
+      skillplan solve --scene cabinet-dense --execute 50 --replan
+
+      skillplan solve --loss kl --projection M --terminal fit --execute 50
     """
     from skillplan.skills.planner import PlannerConfig
     from skillplan.skills.solve import DEFAULT_MODEL
@@ -100,8 +127,12 @@ def solve(
         raise ValueError(f"--max-steps must be at least 1, got {max_steps}")
     if execute < 0:
         raise ValueError(f"--execute must be >= 0, got {execute}")
+    if replan and execute == 0:
+        raise ValueError("--replan re-plans during executions: give --execute N too")
     if reduced:
-        config = PlannerConfig.reduced(max_steps, accept)
+        config = PlannerConfig.reduced(
+            max_steps, accept, loss=loss, projection=projection, terminal=terminal
+        )
     else:
         config = PlannerConfig(
             particles=particles,
@@ -110,11 +141,33 @@ def solve(
             iterations=iterations,
             max_steps=max_steps,
             accept=accept,
+            loss=loss,
+            projection=projection,
+            terminal=terminal,
         )
     seed_everything(seed)
     with _bars(progress) as bars:
         result = run_solve(
-            scene, model or DEFAULT_MODEL, config, execute=execute, seed=seed, progress=bars
+            scene,
+            model or DEFAULT_MODEL,
+            config,
+            execute=execute,
+            seed=seed,
+            progress=bars,
+            replan=replan,
+        )
+    report = result.report
+    if not report["reachable"]:
+        typer.echo(
+            f"skillplan: warning: no plan of up to {max_steps} pushes puts any predicted pose "
+            "in the goal: the model predicts it out of reach",
+            err=True,
+        )
+    elif not report["accepted"]:
+        typer.echo(
+            f"skillplan: warning: plan not accepted: predicted success "
+            f"{report['predicted_success']:.2f} < --accept {accept}",
+            err=True,
         )
     if rerun is not None:
         from skillplan.skills.solve_record import record_solve

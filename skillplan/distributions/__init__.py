@@ -7,6 +7,7 @@ goal whose density is zero somewhere (paper Sec. 5.2.4).
 from skillplan.distributions.bingham import (
     Bingham,
     bingham_log_normalizer,
+    bingham_log_normalizer_derivatives,
     bingham_moment_derivatives,
 )
 from skillplan.distributions.classifier import GoalClassifier
@@ -29,6 +30,7 @@ __all__ = [
     "TruncatedGaussian",
     "Uniform",
     "bingham_log_normalizer",
+    "bingham_log_normalizer_derivatives",
     "bingham_moment_derivatives",
     "join_pose",
     "split_pose",

@@ -123,6 +123,53 @@ def bingham_moment_derivatives(Z: Tensor) -> Tensor:
     return grad
 
 
+def _bessel_ratio(x: Tensor) -> tuple[Tensor, Tensor]:
+    """``r = I1(x) / I0(x)`` (``d/dx log I0``) and ``r' = 1 - r / x - r^2`` (``1/2`` at 0)."""
+    ax = x.abs()
+    r = torch.sign(x) * torch.special.i1e(ax) / torch.special.i0e(ax)
+    small = ax < 1e-3
+    safe = torch.where(small, torch.ones_like(x), x)
+    slope = torch.where(small, 0.5 - 0.1875 * x.square(), 1 - r / safe - r.square())
+    return r, slope
+
+
+def bingham_log_normalizer_derivatives(Z: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """``log F(Z)``, its gradient and its Hessian in ``Z``, in closed form over the nodes.
+
+    With ``L_j`` the log integrand at node ``j`` and ``p = softmax(L)``:
+    ``grad = E_p[dL]`` (the second moments, :func:`bingham_moment_derivatives`) and
+    ``hess = E_p[d^2 L] + Cov_p[dL]`` (the covariance of the sufficient statistics).
+    The same quadrature as :func:`bingham_log_normalizer`, without autograd (which
+    costs hundreds of times more through the Bessel functions).
+
+    Args:
+        Z: concentrations, ``[..., 4]``.
+
+    Returns:
+        ``log F [...]``, ``grad [..., 4]``, ``hess [..., 4, 4]`` (float64).
+    """
+    check_event_vector("Z", Z, 4)
+    z = Z.to(torch.float64)
+    u, v, log_w = _tanh_sinh_nodes(z.device)
+    z1, z2, z3, z4 = (c.unsqueeze(-1) for c in z.unbind(-1))
+    a, b = u * (z1 - z2) / 2, v * (z3 - z4) / 2
+    log_integrand = u * (z1 + z2) / 2 + v * (z3 + z4) / 2 + _log_i0(a) + _log_i0(b) + log_w
+    log_f = _LOG_AREA_S3 + log_integrand.logsumexp(-1)
+    p = log_integrand.softmax(-1)  # [..., J]
+    ra, sa = _bessel_ratio(a)
+    rb, sb = _bessel_ratio(b)
+    hu, hv = (u / 2).expand_as(a), (v / 2).expand_as(b)
+    d = torch.stack([hu * (1 + ra), hu * (1 - ra), hv * (1 + rb), hv * (1 - rb)], -1)
+    grad = (p.unsqueeze(-1) * d).sum(-2)  # [..., 4]
+    centred = d - grad.unsqueeze(-2)
+    hess = (p[..., None, None] * centred.unsqueeze(-1) * centred.unsqueeze(-2)).sum(-3)
+    qa, qb = (p * hu.square() * sa).sum(-1), (p * hv.square() * sb).sum(-1)
+    block = torch.tensor([[1.0, -1.0], [-1.0, 1.0]], dtype=torch.float64, device=z.device)
+    hess[..., :2, :2] += qa[..., None, None] * block
+    hess[..., 2:, 2:] += qb[..., None, None] * block
+    return log_f, grad, hess
+
+
 def _orthogonality_tol(value: Tensor) -> float:
     return 1e-6 if value.dtype == torch.float64 else 1e-4
 

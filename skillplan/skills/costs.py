@@ -12,7 +12,13 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-__all__ = ["box_penetration", "box_signed_distance", "object_penetration", "path_penetration"]
+__all__ = [
+    "box_penetration",
+    "box_signed_distance",
+    "near_boxes",
+    "object_penetration",
+    "path_penetration",
+]
 
 
 def box_signed_distance(points: Tensor, centers: Tensor, half_extents: Tensor) -> Tensor:
@@ -37,15 +43,33 @@ def path_penetration(
     """Deepest overlap ``[...]`` of a sphere swept from ``start`` to ``end`` ``[..., 3]``.
 
     Checked at ``points`` evenly spaced centres against the boxes ``[B, 3]`` and
-    the counter (``z = 0``).
+    the counter (``z = 0``). Only paths whose bounding box, grown by ``radius``,
+    overlaps a box are measured against the boxes (:func:`near_boxes`); the others
+    cannot reach one, so the result is the full computation's.
     """
-    t = torch.linspace(0, 1, points, dtype=start.dtype, device=start.device)
-    path = start.unsqueeze(-2) + t.unsqueeze(-1) * (end - start).unsqueeze(-2)  # [..., M, 3]
-    depth = radius - path[..., 2]
-    if centers.shape[0] > 0:
+    start, end = torch.broadcast_tensors(start, end)
+    counter = radius - torch.minimum(start[..., 2], end[..., 2])  # the lowest centre
+    if centers.shape[0] == 0:
+        return counter.clamp_min(0)
+    lo, hi = torch.minimum(start, end) - radius, torch.maximum(start, end) + radius
+    near = near_boxes(lo, hi, centers, half_extents)
+    depth = counter.clone()
+    if bool(near.any()):
+        a, b = start[near], end[near]  # [n, 3]
+        t = torch.linspace(0, 1, points, dtype=start.dtype, device=start.device)
+        path = a.unsqueeze(-2) + t.unsqueeze(-1) * (b - a).unsqueeze(-2)  # [n, M, 3]
         boxes = radius - box_signed_distance(path, centers, half_extents).amin(-1)
-        depth = torch.maximum(depth, boxes)
-    return depth.amax(-1).clamp_min(0)
+        depth[near] = torch.maximum(depth[near], boxes.amax(-1))
+    return depth.clamp_min(0)
+
+
+def near_boxes(lower: Tensor, upper: Tensor, centers: Tensor, half_extents: Tensor) -> Tensor:
+    """Whether the axis-aligned boxes ``[lower, upper]`` ``[..., 3]`` overlap any of the
+    boxes ``[B, 3]`` (strictly: touching faces do not count), bool ``[...]``."""
+    overlap = (lower.unsqueeze(-2) < centers + half_extents) & (
+        upper.unsqueeze(-2) > centers - half_extents
+    )
+    return overlap.all(-1).any(-1)
 
 
 def box_penetration(points: Tensor, centers: Tensor, half_extents: Tensor) -> Tensor:
@@ -62,9 +86,16 @@ def object_penetration(vertices: Tensor, centers: Tensor, half_extents: Tensor) 
 
     Counts the boxes ``[B, 3]`` and the counter (vertices below ``z = 0``). A vertex
     test misses edge-on-edge overlaps of a few millimetres; that is enough to keep
-    predicted poses out of the boards.
+    predicted poses out of the boards. Only objects whose bounding box overlaps a
+    box are tested vertex by vertex (:func:`near_boxes`): a vertex outside every
+    box penetrates none, so the result is the full computation's.
     """
-    depth = -vertices[..., 2]
-    if centers.shape[0] > 0:
-        depth = torch.maximum(depth, box_penetration(vertices, centers, half_extents).amax(-1))
-    return depth.amax(-1).clamp_min(0)
+    depth = -vertices[..., 2].amin(-1)  # the counter
+    if centers.shape[0] == 0:
+        return depth.clamp_min(0)
+    near = near_boxes(vertices.amin(-2), vertices.amax(-2), centers, half_extents)
+    depth = depth.clone()
+    if bool(near.any()):
+        boxes = box_penetration(vertices[near], centers, half_extents).amax(-1).amax(-1)
+        depth[near] = torch.maximum(depth[near], boxes)
+    return depth.clamp_min(0)

@@ -5,9 +5,16 @@ the planner's particles are drawn) and every push under the data collector's
 domain randomisation (friction, height, lateral and direction noise, speed:
 :func:`skillplan.skills.sampling.randomized_push`). The first push is laid out
 against the belief's mean pose, later pushes against the pose observed after the
-previous one (:mod:`skillplan.skills.planner`). An execution succeeds when the
+previous one (:mod:`skillplan.skills.push_problem`). An execution succeeds when the
 object has come to rest in one of its resting poses with its whole hull inside
 the goal volume.
+
+Open loop, the plan's push coordinates are fixed and the pose is observed exactly.
+Closed loop (``replan``), the robot observes the pose after each push with the
+belief's noise (planar position and yaw, as the initial belief) and re-plans the
+remaining pushes from a belief centred at the observation (MPC over skills, warm
+started from the rest of the previous plan); the next push is laid out against
+the observation.
 """
 
 from __future__ import annotations
@@ -21,12 +28,15 @@ from numpy.typing import NDArray
 from torch import Tensor
 
 from skillplan.skills._poses import to_object_frame
-from skillplan.skills.planner import perturb_poses
+from skillplan.skills.push_problem import perturb_poses
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.sampling import randomized_push
 from skillplan.skills.scene import PushScene, SceneConfig
 
-__all__ = ["Execution", "execute_plan"]
+__all__ = ["Execution", "Replanner", "execute_plan"]
+
+Replanner = Callable[[Tensor, Tensor, int], Tensor]
+"""``(observed pose [7], rest of the plan [R, 5], seed) -> new rest [R', 5]``, ``R' <= R``."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +48,7 @@ class Execution:
         starts, ends: ``[S, 3]`` executed (noisy) end-effector segments.
         settled: whether every push ended with the object at rest in a resting pose.
         success: settled and inside the goal volume at the end.
+        theta: ``[S, 5]`` the pushes executed (the plan, or what re-planning made of it).
     """
 
     poses: NDArray[np.float64]
@@ -45,6 +56,7 @@ class Execution:
     ends: NDArray[np.float64]
     settled: bool
     success: bool
+    theta: NDArray[np.float64]
 
 
 def execute_plan(
@@ -59,6 +71,7 @@ def execute_plan(
     runs: int,
     seed: int = 0,
     progress: Callable[[], None] | None = None,
+    replan: Replanner | None = None,
 ) -> list[Execution]:
     """Execute ``theta [S, 5]`` ``runs`` times (module docstring).
 
@@ -70,8 +83,10 @@ def execute_plan(
         initial_mean, position_std, yaw_std: the initial belief.
         contains: goal-volume test of poses ``[..., 7]`` -> bool ``[...]``.
         runs: executions.
-        seed: seeds the initial poses and the randomisation of every push.
+        seed: seeds the initial poses, the observations and the randomisation of
+            every push.
         progress: called after each execution.
+        replan: closed loop (module docstring); ``None``: open loop.
     """
     generator = torch.Generator().manual_seed(int(seed))
     mean = initial_mean.to(pushes.dtype)
@@ -81,9 +96,16 @@ def execute_plan(
         for run in range(runs):
             pose = starts[run].numpy()
             poses, seg_starts, seg_ends, settled = [pose], [], [], True
-            for step in range(theta.shape[0]):
+            plan, step = theta.clone(), 0
+            while step < plan.shape[0]:
                 anchor = mean if step == 0 else torch.from_numpy(pose)
-                start, end, quat = (t.numpy() for t in pushes.segment(anchor, theta[step]))
+                if step > 0 and replan is not None:
+                    anchor = perturb_poses(anchor, pushes.com, 1, position_std, yaw_std, generator)[
+                        0
+                    ]
+                    rest = replan(anchor, plan[step:], _seed(seed, run, step, 1))
+                    plan = torch.cat([plan[:step], rest.to(plan.dtype)])
+                start, end, quat = (t.numpy() for t in pushes.segment(anchor, plan[step]))
                 push = randomized_push(
                     scene.geometry,
                     config.sampling,
@@ -91,7 +113,7 @@ def execute_plan(
                     to_object_frame(pose, start, quat),
                     to_object_frame(pose, end, quat),
                     config.pusher_radius,
-                    seed=int(np.random.SeedSequence([seed, run, step]).generate_state(1)[0]),
+                    seed=_seed(seed, run, step),
                 )
                 result = scene.execute(push)
                 settled = settled and result.settled and result.final_resting >= 0
@@ -99,6 +121,7 @@ def execute_plan(
                 poses.append(pose)
                 seg_starts.append(push.exec_start)
                 seg_ends.append(push.exec_end)
+                step += 1
             inside = bool(contains(torch.from_numpy(pose)))
             out.append(
                 Execution(
@@ -107,8 +130,14 @@ def execute_plan(
                     np.stack(seg_ends),
                     settled,
                     settled and inside,
+                    plan.numpy(),
                 )
             )
             if progress is not None:
                 progress()
     return out
+
+
+def _seed(*key: int) -> int:
+    """A 32-bit seed for ``key`` (independent streams per run, step and purpose)."""
+    return int(np.random.SeedSequence(list(key)).generate_state(1)[0])

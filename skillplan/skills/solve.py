@@ -14,7 +14,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ from skillplan._paths import MODELS_DIR
 from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.cabinet import CabinetScene, load_scene
 from skillplan.skills.checkpoint import card_path, load_model
-from skillplan.skills.execute import Execution, execute_plan
+from skillplan.skills.execute import Execution, Replanner, execute_plan
 from skillplan.skills.goals import GoalSet, generate_goal
 from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner
 from skillplan.skills.pushes import PushGeometry
@@ -118,19 +118,29 @@ class Setup:
     contains: Callable[[Tensor], Tensor]
     initial_mean: Tensor
 
-    def planner(self, config: PlannerConfig) -> SkillPlanner:
-        """A :class:`SkillPlanner` for this setup."""
+    def planner(self, config: PlannerConfig, initial_mean: Tensor | None = None) -> SkillPlanner:
+        """A :class:`SkillPlanner` for this setup (from ``initial_mean [7]`` if given)."""
         return SkillPlanner(
             self.model,
             self.pushes,
-            self.goal.mixture.log_prob,
+            self.goal.mixture,
             self.contains,
             _box_tensors(self.scene),
-            self.initial_mean,
+            self.initial_mean if initial_mean is None else initial_mean,
             self.scene.position_std,
             self.scene.yaw_std,
             config,
         )
+
+    def replanner(self, config: PlannerConfig) -> Replanner:
+        """Closed-loop re-planning of the rest of a plan from an observed pose."""
+
+        def replan(observed: Tensor, rest: Tensor, seed: int) -> Tensor:
+            settings = replace(config, max_steps=int(rest.shape[0]))
+            with torch.inference_mode():
+                return self.planner(settings, observed).solve(seed, warm=rest).theta
+
+        return replan
 
 
 def prepare(scene: str | Path, model_path: str | Path = DEFAULT_MODEL) -> Setup:
@@ -168,6 +178,7 @@ def solve(
     execute: int = 0,
     seed: int = 0,
     progress: Callable[[str, int], Callable[[], None]] | None = None,
+    replan: bool = False,
 ) -> SolveResult:
     """Plan pushes that put the scene's object in its cabinet; optionally execute them.
 
@@ -179,6 +190,8 @@ def solve(
         seed: seeds the planner (and, offset, the executions).
         progress: ``progress(label, total)`` returns a callback ticked once per unit
             of work (CEM iterations, then executions).
+        replan: execute closed loop, re-planning after each push
+            (:func:`~skillplan.skills.execute.execute_plan`).
 
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model, bad settings.
@@ -187,6 +200,8 @@ def solve(
     config = config or PlannerConfig()
     if not isinstance(execute, int) or execute < 0:
         raise ValueError(f"execute must be a non-negative integer, got {execute!r}")
+    if replan and execute == 0:
+        raise ValueError("replan re-plans during executions: it needs execute > 0")
     setup = prepare(scene, model_path)
     cabinet, goal = setup.scene, setup.goal
     searches = config.max_steps + config.restarts  # at most
@@ -211,6 +226,7 @@ def solve(
             execute,
             seed=seed + 1,
             progress=tick,
+            replan=setup.replanner(config) if replan else None,
         )
     report: dict[str, Any] = {
         "scene": cabinet.name,
@@ -221,7 +237,15 @@ def solve(
         "steps": plan.steps(),
         "num_steps": plan.num_steps,
         "predicted_cross_entropy": plan.cross_entropy,
+        "goal_loss": {
+            "loss": config.loss,
+            "projection": config.projection,
+            "terminal": config.terminal,
+            "value": plan.goal_loss,
+        },
         "predicted_success": plan.predicted_success,
+        "accepted": plan.predicted_success >= config.accept,
+        "reachable": plan.reachable,
         "cost": plan.cost,
         "tried": plan.tried,
         "goal": {
@@ -234,6 +258,10 @@ def solve(
     }
     if execute > 0:
         report["executions"] = execute
+        report["replan"] = replan
+        report["replanned_executions"] = sum(
+            not np.array_equal(e.theta, plan.theta.numpy()) for e in executions
+        )
         report["executed_success_rate"] = float(np.mean([e.success for e in executions]))
         report["executed_settled_rate"] = float(np.mean([e.settled for e in executions]))
     report["wall_time_s"] = time.perf_counter() - start

@@ -43,10 +43,10 @@ def bench_solve(
                 theta = low + (high - low) * torch.rand(
                     samples, s, 5, generator=gen, dtype=low.dtype
                 )
-                x0 = planner.particles(p, gen)
+                problem = planner.problem(s, planner.particles(p, gen))
 
                 def iteration() -> None:
-                    planner.score(planner.chain(theta, x0, gen), theta)  # noqa: B023
+                    problem.evaluate(theta, gen)  # noqa: B023
 
                 sec = median_times({"iteration": iteration}, repeats)["iteration"]
                 rows.append(

@@ -70,17 +70,17 @@ def record_solve(result: SolveResult, path: str | Path) -> Path:
         viz.log_mesh(
             rec, "object/initial", verts, faces, (mean[:3], mean[3:]), color=(200, 200, 200)
         )
-        chain = plan.chain
-        for s, poses in enumerate(chain.poses):
+        plan_starts, plan_ends = plan.segments
+        for s, poses in enumerate(plan.poses):
             rec.set_step(s)
-            viz.log_points(rec, "plan/particles", _com(result, poses[0]), (230, 25, 75), 0.004)
+            viz.log_points(rec, "plan/particles", _com(result, poses), (230, 25, 75), 0.004)
             if s == 0:
                 continue
-            start, end = chain.starts[s - 1][0], chain.ends[s - 1][0]
+            start, end = plan_starts[s - 1], plan_ends[s - 1]
             pick = slice(0, 1) if s == 1 else slice(0, _ARROWS)
             viz.log_arrows(rec, "plan/push", start[pick], (end - start)[pick], color=(255, 225, 25))
         if result.executions:
-            rec.set_step(len(chain.poses) - 1)
+            rec.set_step(plan.num_steps)
             final = np.stack([e.poses[-1] for e in result.executions])
             ok = np.array([e.success for e in result.executions])
             col = np.where(ok[:, None], [[60, 180, 75]], [[230, 25, 75]])
@@ -100,7 +100,7 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
 
     fig = Figure(figsize=(12, 5))
     axes = fig.subplots(1, 2)
-    goal, chain = result.goal, result.plan.chain
+    goal, plan = result.goal, result.plan
     gcom = _com(result, goal.samples)
     for ax, (i, j), label in zip(axes, ((0, 1), (0, 2)), ("y (m)", "z (m)"), strict=True):
         for box in result.scene.boards():
@@ -121,8 +121,8 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
                 )
             )
         ax.scatter(gcom[:, i], gcom[:, j], s=2, c="tab:gray", alpha=0.2, label="goal samples")
-        for s, poses in enumerate(chain.poses):
-            c = _com(result, poses[0])
+        for s, poses in enumerate(plan.poses):
+            c = _com(result, poses)
             ax.scatter(c[:, i], c[:, j], s=4, alpha=0.5, label=f"predicted, step {s}")
         if result.executions:
             final = _com(result, np.stack([e.poses[-1] for e in result.executions]))

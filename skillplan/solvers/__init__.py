@@ -2,6 +2,7 @@
 
 from skillplan.solvers.base import Plan, Solver
 from skillplan.solvers.cem import CEM
+from skillplan.solvers.coordinate import CoordinateSearch
 from skillplan.solvers.gradient import GradientSolver
 from skillplan.solvers.mpc import MPC, horizon_from_divergence, shift_plan
 from skillplan.solvers.mppi import MPPI
@@ -10,6 +11,7 @@ __all__ = [
     "CEM",
     "MPC",
     "MPPI",
+    "CoordinateSearch",
     "GradientSolver",
     "Plan",
     "Solver",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,11 +56,26 @@ class SolverResult:
     evaluation: Evaluation | None = None  # of ``actions``, when the solver already has it
 
 
+Progress = Callable[[], None]
+"""Called once per solver iteration (a progress bar's tick)."""
+
+
 class Solver(ABC):
     """``solve(problem, init=None, seed=0) -> Plan``; same seed, same plan."""
 
-    def solve(self, problem: Problem, init: Tensor | None = None, seed: int = 0) -> Plan:
-        """Optimise ``problem``'s actions from ``init [T, m]`` (default: middle of the bounds)."""
+    def solve(
+        self,
+        problem: Problem,
+        init: Tensor | None = None,
+        seed: int = 0,
+        progress: Progress | None = None,
+    ) -> Plan:
+        """Optimise ``problem``'s actions from ``init [T, m]`` (default: middle of the bounds).
+
+        ``seed`` seeds the solver's generator, which also drives a stochastic
+        problem's propagation (Monte Carlo chaining); ``progress`` is ticked once
+        per iteration.
+        """
         start = time.perf_counter()
         if init is None:
             init = self.default_init(problem)
@@ -67,7 +83,7 @@ class Solver(ABC):
         if init.dim() != 2:
             raise ValueError("init must be a single [T, m] action sequence")
         generator = torch.Generator().manual_seed(int(seed))
-        result = self._solve(problem, problem.clip(init), generator)
+        result = self._solve(problem, problem.clip(init), generator, progress or _no_progress)
         final = result.evaluation
         if final is None:
             with torch.no_grad():
@@ -94,8 +110,14 @@ class Solver(ABC):
         return ((low + high) / 2).expand(shape).clone()
 
     @abstractmethod
-    def _solve(self, problem: Problem, init: Tensor, generator: torch.Generator) -> SolverResult:
+    def _solve(
+        self, problem: Problem, init: Tensor, generator: torch.Generator, progress: Progress
+    ) -> SolverResult:
         """Return the best actions found from ``init [T, m]``."""
+
+
+def _no_progress() -> None:
+    pass
 
 
 def penalised(cost: Tensor, constraints: Tensor, weight: float) -> Tensor:

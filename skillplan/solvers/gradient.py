@@ -16,7 +16,7 @@ from torch import Tensor
 
 from skillplan._validation import check_choice, check_positive_int
 from skillplan.planning import Problem
-from skillplan.solvers.base import Solver, SolverResult
+from skillplan.solvers.base import Progress, Solver, SolverResult
 
 BACKENDS = ("SLSQP", "trust-constr")
 
@@ -98,7 +98,9 @@ class GradientSolver(Solver):
         self.iterations = check_positive_int("iterations", iterations)
         self.tolerance = tolerance
 
-    def _solve(self, problem: Problem, init: Tensor, generator: torch.Generator) -> SolverResult:
+    def _solve(
+        self, problem: Problem, init: Tensor, generator: torch.Generator, progress: Progress
+    ) -> SolverResult:
         if problem.particles:
             raise ValueError(
                 "GradientSolver needs a deterministic (unscented) problem; a particle belief "
@@ -117,6 +119,7 @@ class GradientSolver(Solver):
 
         def record(xk: np.ndarray, *args: Any) -> None:
             history.append(d.cost(xk))
+            progress()
 
         options: dict[str, Any] = {"maxiter": self.iterations}
         constraints: Any

@@ -9,7 +9,7 @@ from torch import Tensor
 
 from skillplan._validation import check_positive_int
 from skillplan.planning import Problem
-from skillplan.solvers.base import Solver, SolverResult, penalised
+from skillplan.solvers.base import Progress, Solver, SolverResult, penalised
 
 
 class MPPI(Solver):
@@ -22,8 +22,9 @@ class MPPI(Solver):
     Args:
         num_samples: ``K`` (intercept: 100, arm: 500).
         iterations: ``I`` (arm: 30; 1 per MPC step for intercept).
-        init_variance: ``sigma_0^2``.
-        final_variance: ``sigma_N^2`` (``None``: no annealing).
+        init_variance: ``sigma_0^2``: a number, or a tensor broadcasting to ``[T, m]``
+            (per action coordinate).
+        final_variance: ``sigma_N^2`` (``None``: no annealing), likewise.
         temperature: ``lambda``.
         penalty: constraint-violation weight.
     """
@@ -32,15 +33,16 @@ class MPPI(Solver):
         self,
         num_samples: int = 500,
         iterations: int = 30,
-        init_variance: float = 0.002,
-        final_variance: float | None = 0.0001,
+        init_variance: float | Tensor = 0.002,
+        final_variance: float | Tensor | None = 0.0001,
         temperature: float = 1.0,
         penalty: float = 1e3,
     ) -> None:
         self.num_samples = check_positive_int("num_samples", num_samples)
         self.iterations = check_positive_int("iterations", iterations)
-        if not init_variance > 0 or (final_variance is not None and not final_variance > 0):
-            raise ValueError("MPPI variances must be positive")
+        for v in (init_variance, final_variance):
+            if v is not None and not bool(torch.all(torch.as_tensor(v) > 0)):
+                raise ValueError("MPPI variances must be positive")
         if not temperature > 0:
             raise ValueError("temperature must be positive")
         self.init_variance = init_variance
@@ -48,7 +50,7 @@ class MPPI(Solver):
         self.temperature = temperature
         self.penalty = penalty
 
-    def variance(self, iteration: int) -> float:
+    def variance(self, iteration: int) -> float | Tensor:
         """Sampling variance at ``iteration`` (linear from sigma_0^2 to sigma_N^2)."""
         if self.iterations == 1:
             return self.init_variance
@@ -60,13 +62,15 @@ class MPPI(Solver):
         weights = torch.softmax(-(scores - scores.min()) / self.temperature, 0)
         return mean + (weights @ noise.flatten(1)).view(mean.shape)
 
-    def _solve(self, problem: Problem, init: Tensor, generator: torch.Generator) -> SolverResult:
+    def _solve(
+        self, problem: Problem, init: Tensor, generator: torch.Generator, progress: Progress
+    ) -> SolverResult:
         mean = init.clone()
         best, best_score, best_eval = init, math.inf, None
         history: list[float] = []
         with torch.no_grad():
             for i in range(self.iterations):
-                std = math.sqrt(self.variance(i))
+                std = torch.as_tensor(self.variance(i), dtype=mean.dtype).sqrt()
                 noise = std * torch.randn(
                     (self.num_samples, *mean.shape), generator=generator, dtype=mean.dtype
                 )
@@ -83,4 +87,5 @@ class MPPI(Solver):
                     best_score, best, best_eval = float(scores[k]), samples[k], ev.select(k)
                 mean = problem.clip(self.update(mean, noise, scores))
                 history.append(best_score)
+                progress()
         return SolverResult(best, history, self.iterations, {"mean": mean}, best_eval)

@@ -200,7 +200,7 @@ def route_seeds(config: Config, setup: Setup) -> list[Seed]:
     """Seeds of the routes (all, or ``init_route``): collision-free ones first, cheapest
     first, then the others by total constraint violation."""
     names = config.world.route_names if config.init_route == "auto" else (config.init_route,)
-    start = setup.problem.initial_belief.loc
+    start = setup.problem.initial_belief.mean
     actions = [
         follow_route(
             setup.dynamics,

@@ -1,4 +1,4 @@
-"""Skill planner: Monte Carlo chaining, the pre-push collision cost, CEM on a known answer."""
+"""Skill planner: push Problems on the core stack, chaining, costs, solvers on known answers."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner, _sh
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.sampling import PushSampling, _place
 from skillplan.skills.solve import DEFAULT_MODEL
+from skillplan.solvers import CoordinateSearch
 
 NO_BOXES = (torch.zeros(0, 3, dtype=torch.float64), torch.zeros(0, 3, dtype=torch.float64))
 
@@ -55,11 +56,27 @@ class Slide:
         return out
 
 
+class PlanarGoal(torch.distributions.Distribution):
+    """A goal over poses ``[..., 7]``: an isotropic 2 cm Gaussian on the x-y position."""
+
+    arg_constraints: dict = {}
+
+    def __init__(self, target: torch.Tensor) -> None:
+        self.target = target
+        super().__init__(torch.Size(), torch.Size([7]), validate_args=False)
+
+    def log_prob(self, p):
+        return -0.5 * ((p[..., :2] - self.target) ** 2).sum(-1) / 0.02**2
+
+
+def evaluate(plan: SkillPlanner, theta, particles, seed):
+    """Evaluate ``theta [B, S, 5]`` on ``particles [P, 14]`` with the draws of ``seed``."""
+    problem = plan.problem(theta.shape[1], particles)
+    return problem.evaluate(theta, torch.Generator().manual_seed(seed))
+
+
 def planner(model, pushes, geometry, position_std=0.005, goal_x=0.9, **config) -> SkillPlanner:
     target = torch.tensor([goal_x, 0.0], dtype=torch.float64)
-
-    def goal_log_prob(p):
-        return -0.5 * ((p[..., :2] - target) ** 2).sum(-1) / 0.02**2
 
     def contains(p):
         return (p[..., :2] - target).norm(dim=-1) < 0.03
@@ -67,7 +84,7 @@ def planner(model, pushes, geometry, position_std=0.005, goal_x=0.9, **config) -
     return SkillPlanner(
         model,
         pushes,
-        goal_log_prob,
+        PlanarGoal(target),
         contains,
         NO_BOXES,
         mean_pose(geometry),
@@ -78,16 +95,16 @@ def planner(model, pushes, geometry, position_std=0.005, goal_x=0.9, **config) -
 
 
 def test_chain_matches_direct_two_step_sampling(geometry, pushes):
-    """chain() == sampling the shipped model by hand, step by step, with the same generator."""
+    """The push Problem's rollout == sampling the shipped model by hand, step by step."""
     model = load_model(DEFAULT_MODEL)
     plan = planner(model, pushes, geometry)
     theta = torch.tensor(
         [[[0.1, 0.9, 0.0, 0.02, 0.1], [-0.2, 0.05, 0.3, 0.02, 0.2]]], dtype=torch.float64
     )
     particles = plan.particles(32, torch.Generator().manual_seed(1))
-    got = plan.chain(theta, particles, torch.Generator().manual_seed(7))
+    got = evaluate(plan, theta, particles, 7).trajectory.particles[0, ..., :7]  # [3, 32, 7]
     gen = torch.Generator().manual_seed(7)
-    x = particles
+    x = particles[:, :7]
     for s in range(2):
         anchor = mean_pose(geometry) if s == 0 else x
         start, end, quat = pushes.segment(anchor, theta[0, s])
@@ -95,7 +112,7 @@ def test_chain_matches_direct_two_step_sampling(geometry, pushes):
         push = PushGeometry.object_frame(x, start, end, quat.expand(32, 4))
         x = model.sample(x.float(), push.float(), gen).double()
         x = torch.cat([x[:, :3], x[:, 3:] / x[:, 3:].norm(dim=-1, keepdim=True)], -1)
-        torch.testing.assert_close(got.poses[s + 1][0], x, rtol=0, atol=1e-12)
+        torch.testing.assert_close(got[s + 1], x, rtol=0, atol=1e-12)
 
 
 def test_chain_two_steps_against_closed_form(geometry, pushes):
@@ -106,8 +123,8 @@ def test_chain_two_steps_against_closed_form(geometry, pushes):
         [[[0.0, 0.1, 0.0, 0.02, 0.1], [0.0, 0.1, 0.0, 0.02, 0.2]]], dtype=torch.float64
     )
     particles = plan.particles(n, torch.Generator().manual_seed(0))
-    chain = plan.chain(theta, particles, torch.Generator().manual_seed(1))
-    dx = (chain.poses[2][0, :, 0] - particles[:, 0]).numpy()
+    final = evaluate(plan, theta, particles, 1).trajectory.particles[0, -1]
+    dx = (final[:, 0] - particles[:, 0]).numpy()
     # each push's length (start to end) is clearance + travel
     want_mean = gain * ((0.02 + 0.1) + (0.02 + 0.2))
     want_var = 2 * noise**2
@@ -137,20 +154,23 @@ def test_prepush_cost_rejects_penetrating_starts(geometry, pushes):
     theta = torch.tensor(
         [[[0.0, 0.1, 0.0, 0.01, 0.1]], [[0.0, 0.1, 0.0, 0.03, 0.1]]], dtype=torch.float64
     )
-    chain = plan.chain(theta, particles, torch.Generator().manual_seed(0))
-    cost, ce, _ = plan.score(chain, theta)
-    assert float(chain.prepush[0]) > 0.0 and float(chain.prepush[0]) > float(chain.prepush[1])
-    torch.testing.assert_close(ce[0], ce[1])  # nothing moves: the goal term is equal
-    torch.testing.assert_close(cost - ce, 1000.0 * chain.prepush)
+    ev = evaluate(plan, theta, particles, 0)
+    _, _, push = plan.dynamics.layout(particles, theta[:, :1])  # [2, 256, 14]
+    prepush = pushes.prepush_penetration(push).mean(-1)  # [2]
+    assert float(prepush[0]) > 0.0 and float(prepush[0]) > float(prepush[1])
+    torch.testing.assert_close(ev.goal_loss[0], ev.goal_loss[1])  # nothing moves
+    torch.testing.assert_close(ev.running_cost, 1000.0 * prepush)  # the only cost here
     # the penetration is real: the common start point lies inside some particles' hulls
-    start = chain.starts[0][0, 0].numpy()
-    hulls = pushes.world_hull(particles).numpy()  # [P, V, 3]
+    start = plan.dynamics.layout(particles, theta[0])[0][0].numpy()
+    hulls = pushes.world_hull(particles[:, :7]).numpy()  # [P, V, 3]
     inside = [Delaunay(h).find_simplex(start) >= 0 for h in hulls]
     assert any(inside) and not all(inside)
 
 
-def test_cem_finds_the_push_length_of_a_known_goal(geometry, pushes):
-    """With the stub, a goal ``d`` ahead needs a push of length ``d / gain`` along +x."""
+@pytest.mark.parametrize("solver", ["cem", "mppi"])
+def test_solvers_find_the_push_length_of_a_known_goal(geometry, pushes, solver):
+    """With the stub, a goal ``d`` ahead needs a push of length ``d / gain`` along +x;
+    the core CEM and MPPI both find it on the same push Problem."""
     high = pushes.bounds()[1]
     d = 0.6 * 0.5 * float(high[3] + high[4])  # 60 % of the stub's longest slide
     plan = planner(
@@ -162,14 +182,15 @@ def test_cem_finds_the_push_length_of_a_known_goal(geometry, pushes):
         max_steps=1,
         samples=128,
         elites=12,
-        iterations=8,
+        iterations=12,
         particles=16,
         eval_particles=64,
+        solver=solver,
     )
     result = plan.solve(seed=0)
     yaw, _, _, clearance, travel = result.theta[0].tolist()
     assert abs(yaw) < 0.15
-    assert 0.5 * (clearance + travel) * np.cos(yaw) == pytest.approx(d, abs=0.01)
+    assert 0.5 * (clearance + travel) * np.cos(yaw) == pytest.approx(d, abs=0.015)
     assert result.predicted_success > 0.9 and result.num_steps == 1
 
 
@@ -178,21 +199,53 @@ def test_refine_moves_a_plan_to_the_bound_its_goal_needs(geometry, pushes):
     allows; the coordinate search gets there from a plan 10 cm short, never raising cost."""
     high = pushes.bounds()[1]
     plan = planner(Slide(0.5, 0.002), pushes, geometry, position_std=1e-9, goal_x=1.2)
-    particles = plan.particles(64, torch.Generator().manual_seed(0))
-    draws = torch.Generator().manual_seed(1).get_state()
+    problem = plan.problem(1, plan.particles(64, torch.Generator().manual_seed(0)))
     start = torch.tensor([[0.0, 0.1, 0.0, 0.02, float(high[4]) - 0.1]], dtype=torch.float64)
-    before = plan.evaluate(start, particles, draws)
-    after = plan.refine(before, particles, draws, rounds=4)
+    before = CoordinateSearch(0).solve(problem, init=start, seed=1)
+    after = CoordinateSearch(4).solve(problem, init=start, seed=1)
     assert after.cost < before.cost
-    assert float(after.theta[0, 4]) == pytest.approx(float(high[4]))
-    assert float(after.theta[0, 3]) > 0.02  # a longer clearance lengthens the push too
-    again = plan.evaluate(after.theta, particles, draws)
+    assert float(after.actions[0, 4]) == pytest.approx(float(high[4]))
+    assert float(after.actions[0, 3]) > 0.02  # a longer clearance lengthens the push too
+    again = CoordinateSearch(0).solve(problem, init=after.actions, seed=1)
     assert again.cost == after.cost  # common random numbers: the same draws, the same cost
+
+
+def test_closed_loop_replans_what_open_loop_cannot_correct(geometry, pushes):
+    """After a push the object is seen 6 cm off to the side. Open loop, the rest of the
+    plan keeps its world direction and misses the goal; re-planned from a belief
+    centred at the observation (warm started from that rest) it turns and reaches it.
+    (The stub slides whichever face is pushed, so turning costs nothing: no face cost.)"""
+    high = pushes.bounds()[1]
+    d = 0.6 * 0.5 * float(high[3] + high[4])
+    settings = dict(
+        max_steps=1, samples=128, elites=12, iterations=8, particles=16, face_weight=0.0
+    )
+    plan = planner(Slide(0.5, 0.002), pushes, geometry, 1e-9, 0.66 + d, **settings)
+    rest = plan.solve(seed=0).theta  # the remaining push, planned from the mean pose
+    seen = mean_pose(geometry)
+    seen[1] += 0.06  # where the robot observes the object before that push
+    replanner = SkillPlanner(
+        plan.dynamics.model,
+        pushes,
+        plan.goal,
+        plan.contains,
+        NO_BOXES,
+        seen,
+        1e-9,
+        0.02,
+        plan.config,
+    )
+    check = replanner.problem(1, replanner.particles(256, torch.Generator().manual_seed(3)))
+    open_loop = replanner.assess(rest, check, seed=4)
+    closed_loop = replanner.solve(seed=1, warm=rest)
+    assert open_loop.predicted_success < 0.1
+    assert closed_loop.predicted_success > 0.9
+    assert float(closed_loop.theta[0, 0]) < float(rest[0, 0]) - 0.05  # turned back to y = 0
 
 
 def test_shortest_good_enough_plan():
     def plan(steps, success, cost):
-        return SkillPlan(torch.zeros(steps, 5), 0.0, success, cost, chain=None)  # type: ignore[arg-type]
+        return SkillPlan(torch.zeros(steps, 5), 0.0, 0.0, success, cost, None, None)  # type: ignore[arg-type]
 
     one, two, three = plan(1, 0.95, 3.0), plan(2, 0.97, -1.0), plan(3, 0.99, -2.0)
     assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.02) is one

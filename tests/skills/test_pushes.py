@@ -147,6 +147,48 @@ def test_path_and_object_penetration():
     np.testing.assert_allclose(object_penetration(verts, centers, halves).numpy(), [0.05, 0.002])
 
 
+def brute_path(start, end, radius, centers, halves, points=16):
+    """Every path point against every box and the counter: no bounding-box pre-check."""
+    t = torch.linspace(0, 1, points, dtype=start.dtype)
+    path = start.unsqueeze(-2) + t.unsqueeze(-1) * (end - start).unsqueeze(-2)
+    depth = torch.maximum(
+        radius - path[..., 2], radius - box_signed_distance(path, centers, halves).amin(-1)
+    )
+    return depth.amax(-1).clamp_min(0)
+
+
+def brute_object(verts, centers, halves):
+    depth = torch.maximum(-verts[..., 2], box_penetration(verts, centers, halves).amax(-1))
+    return depth.amax(-1).clamp_min(0)
+
+
+def test_pre_checked_penetration_equals_the_full_computation(geometry, pushes):
+    """Random hulls and paths around a dense cabinet: the bounding-box pre-checks skip
+    only what cannot touch a box (some near, some far, some touching a face exactly)."""
+    from skillplan.skills.cabinet import load_scene
+    from skillplan.skills.solve import _box_tensors
+
+    centers, halves = _box_tensors(load_scene("cabinet-dense"))
+    gen = torch.Generator().manual_seed(0)
+    lo, hi = centers.amin(0) - 0.2, centers.amax(0) + 0.2
+    n = 4000
+    origin = lo + (hi - lo) * torch.rand(n, 3, generator=gen, dtype=torch.float64)
+    quat = torch.nn.functional.normalize(
+        torch.randn(n, 4, generator=gen, dtype=torch.float64), dim=-1
+    )
+    verts = pushes.world_hull(torch.cat([origin, quat], -1))  # [n, V, 3]
+    verts[0] = verts[0] - verts[0].amin(0) + (centers[0] + halves[0])  # touches a corner
+    full, fast = brute_object(verts, centers, halves), object_penetration(verts, centers, halves)
+    assert 0 < int((full > 0).sum()) < n  # both kinds of case occur
+    torch.testing.assert_close(fast, full, rtol=0, atol=0)
+    start = lo + (hi - lo) * torch.rand(n, 3, generator=gen, dtype=torch.float64)
+    end = start + 0.3 * torch.randn(n, 3, generator=gen, dtype=torch.float64)
+    full = brute_path(start, end, 0.01, centers, halves)
+    fast = path_penetration(start, end, 0.01, centers, halves)
+    assert 0 < int((full > 0).sum()) < n
+    torch.testing.assert_close(fast, full, rtol=0, atol=1e-15)  # an endpoint's last bit
+
+
 def test_misalignment_is_the_angle_to_the_nearest_principal_axis(geometry, pushes):
     axes = pushes.axes  # columns; orthonormal, and y is one of them (mirror symmetry)
     torch.testing.assert_close(axes.T @ axes, torch.eye(3, dtype=axes.dtype))

@@ -76,6 +76,35 @@ def test_same_seed_same_plan(tmp_path):
     assert ra["steps"] == rb["steps"] and ra["cost"] == rb["cost"]
 
 
+def test_accepted_flag_and_an_out_of_reach_goal(tmp_path):
+    """A cabinet 1 m beyond any push: not accepted, not reachable, one warning line each;
+    a reachable plan above --accept is accepted without a warning."""
+    tall = (SCENES_DIR / "cabinet-tall.toml").read_text()
+    far = tmp_path / "far.toml"
+    far.write_text(tall.replace("opening_x = 0.72", "opening_x = 1.7"))
+    out = tmp_path / "far.json"
+    done = run_solve("--reduced", "--max-steps", "1", "--scene", str(far), "--json", str(out))
+    report = json.loads(out.read_text())
+    assert report["predicted_success"] == 0.0
+    assert report["accepted"] is False and report["reachable"] is False
+    warnings = [ln for ln in done.stderr.splitlines() if "warning" in ln]
+    assert len(warnings) == 1 and "out of reach" in warnings[0]
+    out = tmp_path / "tall.json"
+    done = run_solve("--reduced", "--max-steps", "1", "--accept", "0.5", "--json", str(out))
+    report = json.loads(out.read_text())
+    assert report["predicted_success"] >= 0.5 and report["accepted"] is True
+    assert "warning" not in done.stderr
+
+
+def test_replan_executes_closed_loop(tmp_path):
+    out = tmp_path / "replan.json"
+    args = ["--reduced", "--scene", "cabinet-dense", "--execute", "2", "--replan"]
+    run_solve(*args, "--json", str(out))
+    report = json.loads(out.read_text())
+    assert report["replan"] is True and report["executions"] == 2
+    assert report["num_steps"] == 2 and report["replanned_executions"] == 2
+
+
 @pytest.fixture()
 def bad_inputs(tmp_path) -> list[list[str]]:
     tall = (SCENES_DIR / "cabinet-tall.toml").read_text()
@@ -96,6 +125,10 @@ def bad_inputs(tmp_path) -> list[list[str]]:
         ["--model", str(tmp_path / "missing.safetensors")],
         ["--max-steps", "0"],
         ["--execute", "-1"],
+        ["--replan"],
+        ["--loss", "kl"],
+        ["--projection", "X", "--terminal", "fit"],
+        ["--terminal", "mean"],
     ]
 
 
