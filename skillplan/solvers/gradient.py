@@ -137,21 +137,16 @@ class GradientSolver(Solver):
                 if num_constraints
                 else []
             )
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # tiny ops: extra threads cost 5x in sync (measured, Dubins)
-        try:
-            result = optimize.minimize(
-                d.cost,
-                x0,
-                jac=d.gradient,
-                method=self.backend,
-                bounds=bounds,
-                constraints=constraints,
-                options=options,
-                callback=record,
-            )
-        finally:
-            torch.set_num_threads(threads)
+        result = optimize.minimize(
+            d.cost,
+            x0,
+            jac=d.gradient,
+            method=self.backend,
+            bounds=bounds,
+            constraints=constraints,
+            options=options,
+            callback=record,
+        )
         actions = torch.as_tensor(result.x, dtype=problem.dtype).reshape(d.shape)
         info = {
             "status": int(result.status),

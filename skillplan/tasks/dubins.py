@@ -29,8 +29,7 @@ import dataclasses
 import math
 import os
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -226,18 +225,6 @@ def route_seeds(config: Config, setup: Setup) -> list[Seed]:
     )
 
 
-@contextmanager
-def _single_thread() -> Iterator[None]:
-    """Run torch single-threaded: this problem's tensors are tiny, and intra-op
-    threads cost more than they save (10 ms per 3x3 Cholesky on a busy 2-core host)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
-
-
 def clearance(trajectory: BeliefTrajectory, world: DubinsWorld) -> float:
     """Smallest distance from any sigma point (mean included) of any step to any obstacle.
 
@@ -325,9 +312,8 @@ def run(
     if not isinstance(config, Config):
         raise ValueError(f"config must be a dubins Config, got {type(config).__name__}")
     start = time.perf_counter()
-    with _single_thread():
-        setup = build(config, seed)
-        plan, route, attempts = solve(config, setup, seed=seed, progress=progress)
+    setup = build(config, seed)
+    plan, route, attempts = solve(config, setup, seed=seed, progress=progress)
     traj = plan.trajectory
     assert isinstance(traj, BeliefTrajectory)  # an unscented plan
     mean = traj.means[-1, :2].numpy()
