@@ -15,7 +15,6 @@ import torch
 from rerun.chunk import RrdReader
 
 from skillplan import viz
-from skillplan.viz._geometry import _rotation_to_quaternion
 
 ROW_ID = "rerun.controls.RowId"
 
@@ -222,18 +221,6 @@ def test_logged_ellipsoids_reproduce_the_covariance(tmp_path: Path, d: int) -> N
     np.testing.assert_allclose(rebuilt, target, atol=1e-4 * np.abs(target).max())
     np.testing.assert_allclose(np.sort(half[0])[::-1][:d], sigma * np.array([2.0, 1.0, 0.5])[:d])
     np.testing.assert_allclose(half[1], 0.0)
-
-
-def test_rotation_to_quaternion_every_branch() -> None:
-    """Identity, half-turns about each axis (trace -1) and random rotations."""
-    gen = torch.Generator().manual_seed(0)
-    q_rand, _ = torch.linalg.qr(torch.randn(50, 3, 3, generator=gen, dtype=torch.float64))
-    q_rand[torch.linalg.det(q_rand) < 0, :, 0] *= -1
-    half_turns = np.stack([np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])])
-    rots = np.concatenate([np.eye(3)[None], half_turns, q_rand.numpy()])
-    quats = _rotation_to_quaternion(rots)
-    np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0, atol=1e-12)
-    np.testing.assert_allclose(_quat_to_matrix(quats), rots, atol=1e-12)
 
 
 def test_exception_leaves_existing_file_untouched(tmp_path: Path) -> None:

@@ -8,6 +8,7 @@ rigid transformations preserve, so a transformed density needs no Jacobian.
 
 from __future__ import annotations
 
+import roma
 import torch
 from torch import Tensor
 from torch.distributions import Distribution, constraints
@@ -47,17 +48,6 @@ def quaternion_left_matrix(r: Tensor) -> Tensor:
         (z, w, -x, y),
         (-y, x, w, z),
         (-x, -y, -z, w),
-    )
-    return torch.stack([torch.stack(row, -1) for row in rows], -2)
-
-
-def quaternion_to_matrix(r: Tensor) -> Tensor:
-    """Rotation matrix ``[..., 3, 3]`` of unit quaternions ``r [..., 4]`` (xyzw)."""
-    x, y, z, w = r.unbind(-1)
-    rows = (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
-        (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
-        (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
     )
     return torch.stack([torch.stack(row, -1) for row in rows], -2)
 
@@ -182,7 +172,7 @@ class PoseGaussianBingham(Distribution):
         """
         check_event_vector("position", position, 3)
         check_unit_quaternion("quaternion", quaternion)
-        rot = quaternion_to_matrix(quaternion)
+        rot = roma.unitquat_to_rotmat(quaternion)
         loc = (rot @ self.position.loc.unsqueeze(-1)).squeeze(-1) + position
         cov = rot @ self.position.covariance_matrix @ rot.mT
         gaussian = Gaussian(loc, (cov + cov.mT) / 2, validate_args=False)

@@ -1,7 +1,10 @@
 """Small NumPy pose helpers for the simulator side (xyzw quaternions, ``[7]`` poses).
 
-SciPy's ``Rotation`` costs tens of microseconds per call, which matters at
-thousands of pushes per second; these closed forms cost a few.
+Rotation math elsewhere is roma's. These scalar closed forms stay for the
+collector, which calls them per push at thousands of pushes per second: a
+quaternion to matrix took 3.8 us here against 124 us for roma on a torch scalar
+(2026-12-16, 1 thread, load about 2), and they keep the collected datasets
+bit-identical.
 """
 
 from __future__ import annotations

@@ -26,9 +26,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import roma
+import torch
 import trimesh
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from skillplan.skills.objects import load_mesh, mesh_identity, shipped_object
 
@@ -109,14 +110,16 @@ class RestingPose:
     area: float
 
 
-def _min_rotation_to_down(normal: NDArray[np.float64]) -> Rotation:
-    """Smallest rotation taking the unit vector ``normal`` to ``(0, 0, -1)``."""
+def _min_rotation_to_down(normal: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Smallest rotation taking the unit vector ``normal`` to ``(0, 0, -1)``, xyzw ``[4]``."""
     down = np.array([0.0, 0.0, -1.0])
     axis = np.cross(normal, down)
     sin, cos = np.linalg.norm(axis), float(normal @ down)
     if sin < 1e-12:
-        return Rotation.identity() if cos > 0 else Rotation.from_rotvec([np.pi, 0.0, 0.0])
-    return Rotation.from_rotvec(axis / sin * np.arctan2(sin, cos))
+        rotvec = np.zeros(3) if cos > 0 else np.array([np.pi, 0.0, 0.0])
+    else:
+        rotvec = axis / sin * np.arctan2(sin, cos)
+    return roma.rotvec_to_unitquat(torch.from_numpy(rotvec)).numpy()
 
 
 def _facet_barrier(
@@ -179,15 +182,16 @@ def resting_poses(
     candidates.sort(key=lambda c: -c[0])
     poses: list[RestingPose] = []
     for barrier, normal, area in candidates[:count]:
-        rot = _min_rotation_to_down(normal)
-        height = float(-(rot.apply(hull.vertices)[:, 2]).min())
+        quat = _min_rotation_to_down(normal)
+        rot = roma.unitquat_to_rotmat(torch.from_numpy(quat)).numpy()
+        height = float(-(hull.vertices @ rot.T)[:, 2].min())
         if abs(normal[2] + 1) < 1e-6:
             name = "upright"
         elif abs(abs(normal[1]) - 1) < 1e-6:
             name = "front" if normal[1] > 0 else "back"
         else:
             name = f"facet{len(poses)}"
-        poses.append(RestingPose(name, normal, rot.as_quat(), height, barrier, area))
+        poses.append(RestingPose(name, normal, quat, height, barrier, area))
     order = {n: i for i, n in enumerate(POSE_NAMES)}
     poses.sort(key=lambda p: order.get(p.name, len(order)))
     return poses

@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import roma
+import torch
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
@@ -52,13 +54,7 @@ class Box:
 
 def quat_matrices(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rotation matrices ``[..., 3, 3]`` of unit quaternions ``[..., 4]`` (xyzw)."""
-    x, y, z, w = np.moveaxis(np.asarray(q, dtype=np.float64), -1, 0)
-    rows = (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
-        (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
-        (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
-    )
-    return np.stack([np.stack(r, -1) for r in rows], -2)
+    return roma.unitquat_to_rotmat(torch.from_numpy(np.asarray(q, dtype=np.float64))).numpy()
 
 
 def hull_points(poses: ArrayLike, geometry: BottleGeometry) -> NDArray[np.float64]:

@@ -24,7 +24,7 @@ from torch import Tensor
 
 from skillplan._validation import check_event_vector, check_unit_quaternion
 from skillplan.distributions import Bingham, Gaussian, PoseGaussianBingham, PoseMixture
-from skillplan.distributions.pose import quaternion_left_matrix, quaternion_to_matrix
+from skillplan.distributions.pose import quaternion_left_matrix
 
 SUGAR_BOX_DIMS = (0.038, 0.089, 0.175)
 """YCB 004_sugar_box bounding box, metres, along the object frame's x, y, z."""
@@ -162,7 +162,7 @@ def check_object_pose(
             f"object at ({x:.3f}, {y:.3f}) is off the table "
             f"(x in {table.x_range}, y in {table.y_range})"
         )
-    rot = quaternion_to_matrix(quaternion)
+    rot = roma.unitquat_to_rotmat(quaternion)
     if float(rot[2].abs().max()) < math.cos(tol):
         raise ValueError("object does not rest on a face (no box axis is vertical)")
     expected = table.height + float(resting_height(rot, dims))

@@ -24,7 +24,6 @@ import torch
 from torch import Tensor
 
 from skillplan._validation import check_event_vector, check_positive_int, check_unit_quaternion
-from skillplan.distributions.pose import quaternion_to_matrix
 from skillplan.tasks.arm_kinematics import NUM_JOINTS, KukaIiwa
 
 ROTATION_WEIGHT = 0.2
@@ -143,7 +142,7 @@ def solve_ik(
     targets = targets.reshape(-1, 7).to(robot.dtype)
     num = targets.shape[0]
     target_pos = targets[:, :3]
-    target_rot = quaternion_to_matrix(targets[:, 3:] / targets[:, 3:].norm(dim=-1, keepdim=True))
+    target_rot = roma.unitquat_to_rotmat(targets[:, 3:] / targets[:, 3:].norm(dim=-1, keepdim=True))
     span = robot.upper - robot.lower
     best_q = robot.lower.expand(num, NUM_JOINTS).clone()
     best_err = torch.full((num, 2), torch.inf, dtype=robot.dtype, device=targets.device)

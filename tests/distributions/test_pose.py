@@ -15,7 +15,6 @@ from skillplan.distributions.pose import (
     PoseMixture,
     join_pose,
     quaternion_left_matrix,
-    quaternion_to_matrix,
     split_pose,
 )
 
@@ -76,7 +75,6 @@ def test_quaternion_helpers_agree_with_roma():
     q = _random_unit_quaternions(20, g=g)
     left = (quaternion_left_matrix(r) @ q.unsqueeze(-1)).squeeze(-1)
     assert torch.allclose(left, roma.quat_product(r, q), atol=1e-12)
-    assert torch.allclose(quaternion_to_matrix(r), roma.unitquat_to_rotmat(r), atol=1e-12)
 
 
 def test_mixture_log_prob_matches_scipy(mixture):
