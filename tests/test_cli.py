@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from typer.testing import CliRunner
 
 from skillplan import __version__
@@ -68,3 +69,28 @@ def test_value_errors_exit_2_with_one_line():
 def test_unknown_option_is_a_usage_error():
     result = runner.invoke(app, ["bench", "core", "--no-such-option"])
     assert result.exit_code == 2
+
+
+def test_the_command_line_loads_without_the_heavy_libraries():
+    """``skillplan --help`` answers before torch, NumPy, PyBullet, Rerun, trimesh or SciPy
+    load: the command modules import them when a command runs."""
+    code = (
+        "import sys; import skillplan.cli; "
+        "heavy = ['torch', 'numpy', 'pybullet', 'rerun', 'trimesh', 'scipy']; "
+        "print([m for m in heavy if m in sys.modules])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    help_run = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", "--help"], capture_output=True, text=True
+    )
+    assert help_run.returncode == 0 and "solve" in help_run.stdout
+
+
+def test_unknown_devices_are_refused_by_name():
+    from skillplan.cli.common import check_device
+
+    for bad in ("meta", "gpu", "cuda:x", "cpu "):
+        with pytest.raises(ValueError, match="unknown device"):
+            check_device(bad)
+    assert check_device("cpu").type == "cpu"

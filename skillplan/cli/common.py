@@ -1,18 +1,25 @@
-"""The Typer apps and the options every command shares."""
+"""The Typer apps and the options every command shares.
+
+Nothing here imports torch or NumPy at module level: ``skillplan --help`` and an
+argument error answer before the heavy libraries load (each command imports what
+it needs when it runs).
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import random
+import re
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
-import torch
 import typer
 
 from skillplan.io import atomic_write_json
+
+if TYPE_CHECKING:
+    import torch
 
 app = typer.Typer(  # its help is the root callback's docstring (with an example)
     no_args_is_help=True,
@@ -47,25 +54,30 @@ def configure_threads() -> None:
 
     Planning runs thousands of small batched ops per second; extra OpenMP threads
     only add synchronisation (measured: the intercept MPC loop runs 29 steps/s on
-    one thread and 2.3 on two when the second core is busy).
+    one thread and 2.3 on two when the second core is busy). Set through the
+    environment before torch is imported, so the CLI starts without importing it.
     """
-    if "OMP_NUM_THREADS" not in os.environ:
-        torch.set_num_threads(1)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def seed_everything(seed: int) -> None:
     """Seed Python, NumPy and torch global generators (solvers use their own)."""
+    import numpy as np
+    import torch
+
     random.seed(seed)
     np.random.seed(seed % 2**32)  # noqa: NPY002 - trimesh samples from the global RNG
     torch.manual_seed(seed)
 
 
 def check_device(device: str) -> torch.device:
-    """Parse ``--device``; unknown or unavailable devices are input errors."""
-    try:
-        dev = torch.device(device)
-    except RuntimeError as err:
-        raise ValueError(f"unknown device {device!r}") from err
+    """Parse ``--device`` (``cpu``, ``cuda`` or ``cuda:N``); others, and an absent GPU,
+    are input errors (checked by name before torch is imported)."""
+    if re.fullmatch(r"cpu|cuda(:\d+)?", device) is None:
+        raise ValueError(f"unknown device {device!r}; use cpu, cuda or cuda:N")
+    import torch
+
+    dev = torch.device(device)
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("--device cuda requested but no CUDA device is available")
     return dev

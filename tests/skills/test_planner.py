@@ -253,3 +253,20 @@ def test_shortest_good_enough_plan():
     one, two, three = plan(1, 0.54, -6.6), plan(2, 0.88, -4.7), plan(3, 0.89, -4.0)
     assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.02) is two
     assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.0) is three
+
+
+def test_one_planning_stack():
+    """The skills build Problems and call the core solvers: no CEM update, chaining loop
+    or particle cross-entropy of their own."""
+    from pathlib import Path
+
+    import skillplan.skills
+
+    package = Path(skillplan.skills.__file__).parent
+    sources = {p.name: p.read_text() for p in package.glob("*.py")}
+    for name, text in sources.items():
+        for core in ("cem_refit", "cem_sample", "chain_samples", "log_prob(final"):
+            assert core not in text, f"skills/{name} uses {core!r}: that is the core's job"
+    # the Problem's dynamics, and the one-push predictions of the E.3 comparison
+    samplers = sorted(n for n, t in sources.items() if "model.sample(" in t)
+    assert samplers == ["e3.py", "push_problem.py"], samplers
