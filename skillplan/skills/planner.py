@@ -82,7 +82,8 @@ class PlannerConfig:
         loss, projection: the goal loss (``"ce"``/``"kl"``, ``"I"``/``"M"``).
         terminal: ``"particles"`` (score the terminal particles: I-projection
             cross-entropy only) or ``"fit"`` (a pose mixture fitted to them).
-        fit_components: components of the terminal fit (default: the goal's).
+        fit_components: components of the terminal fit (default 2: a push either keeps
+            the object's resting pose or changes it, the bifurcation the MDN models).
         solver: ``"cem"`` or ``"mppi"``.
     """
 
@@ -107,7 +108,7 @@ class PlannerConfig:
     loss: str = "ce"
     projection: str = "I"
     terminal: str = "particles"
-    fit_components: int | None = None
+    fit_components: int = 2
     solver: str = "cem"
 
     @classmethod
@@ -153,8 +154,7 @@ class PlannerConfig:
                 f"loss {self.loss!r} with projection {self.projection!r} needs terminal 'fit' "
                 "(particles have no density)"
             )
-        if self.fit_components is not None:
-            check_positive_int("fit_components", self.fit_components)
+        check_positive_int("fit_components", self.fit_components)
 
     @property
     def weights(self) -> PushWeights:
@@ -274,7 +274,7 @@ class SkillPlanner:
 
     def _fit(self, x: Tensor, weights: Tensor) -> Distribution:
         """Pose-mixture fit of terminal poses ``x [B, P, 7]`` (the ``terminal="fit"`` belief)."""
-        k = self.config.fit_components or int(getattr(self.goal, "num_components", 1))
+        k = self.config.fit_components
         return fit_pose_mixture(x[..., :3], x[..., 3:], k, weights=weights, iters=10, tol=1e-4)
 
     def problem(self, steps: int, particles: Tensor) -> Problem:
