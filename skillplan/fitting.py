@@ -163,27 +163,32 @@ def _bingham_concentrations(s: Tensor, iters: int = 50) -> Tensor:
         return (s[..., :3] * z3).sum(-1) - bingham_log_normalizer(full)
 
     current = objective(z)
+    active = torch.ones(current.shape, dtype=torch.bool)  # elements still improving
+    eye = torch.eye(3, dtype=z.dtype)
     for _ in range(iters):
         _, grad_full, hess_full = bingham_log_normalizer_derivatives(torch.cat([z, zero], -1))
         grad = s[..., :3] - grad_full[..., :3]  # ascent direction of the objective
+        # converged where the gradient vanishes, or points out of the box [-floor, 0]
+        outward = ((z <= -_Z_FLOOR) & (grad < 0)) | ((z >= 0) & (grad > 0))
+        active &= torch.where(outward, 0.0, grad).abs().amax(-1) >= 1e-9
+        if not bool(active.any()):
+            break
         hess = hess_full[..., :3, :3]  # Cov of the sufficient statistics
-        eye = torch.eye(3, dtype=z.dtype)
         step = torch.linalg.solve(hess + 1e-12 * eye, grad.unsqueeze(-1)).squeeze(-1)
+        step = torch.where(active.unsqueeze(-1), step, 0.0)
         scale = torch.ones_like(current)
         for _ in range(30):  # backtracking: accept where the likelihood does not drop
             trial = (z + scale.unsqueeze(-1) * step).clamp(-_Z_FLOOR, 0.0)
             value = objective(trial)
-            ok = value >= current - 1e-12
+            ok = (value >= current - 1e-12) | ~active
             if bool(ok.all()):
                 break
             scale = torch.where(ok, scale, scale / 2)
+        # an element whose line search found no better point is at the optimum to the
+        # quadrature's accuracy (~1e-10 relative), even if its gradient is above 1e-9
+        active &= ok & (value - current > 1e-12 * (1 + current.abs()))
         z = torch.where(ok.unsqueeze(-1), trial, z)
         current = torch.where(ok, value, current)
-        # converged where the gradient vanishes, or points out of the box [-floor, 0]
-        at_floor = (z <= -_Z_FLOOR) & (grad < 0)
-        at_zero = (z >= 0) & (grad > 0)
-        if float(torch.where(at_floor | at_zero, 0.0, grad).abs().max()) < 1e-9:
-            break
     return torch.cat([z, zero], -1)
 
 
