@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import os
+
+# As the CLI does: one thread for every OpenMP/BLAS library, set before any loads (a
+# library loaded later, such as SciPy's own OpenBLAS, reads it then), so in-process
+# runs do exactly the arithmetic of a CLI process.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import pytest
 import torch
 
@@ -24,6 +31,13 @@ def _seeded() -> None:
     torch.manual_seed(0)
 
 
+_BLAS_LIMIT = pytest.StashKey[object]()
+
+
 def pytest_configure(config: pytest.Config) -> None:
-    """One intra-op thread, as the CLI uses (small ops; threads only add sync cost)."""
+    """One intra-op thread and a one-thread BLAS, as the CLI uses (small ops; threads
+    only add sync cost), also for libraries loaded before this file."""
+    from threadpoolctl import threadpool_limits
+
     torch.set_num_threads(1)
+    config.stash[_BLAS_LIMIT] = threadpool_limits(1)  # held for the whole session
