@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skillplan import __version__
-from skillplan._validation import check_positive_int
+from skillplan._validation import check_nonnegative_int, check_positive_int
 from skillplan.io import atomic_write_json
 from skillplan.skills.dataset import (
     COLUMNS,
@@ -80,10 +80,8 @@ class CollectSpec:
         check_positive_int("pushes", self.pushes)
         check_positive_int("shard_size", self.shard_size)
         check_positive_int("val_every", self.val_every)
-        if isinstance(self.noops, bool) or not isinstance(self.noops, int) or self.noops < 0:
-            raise ValueError(f"noops must be a non-negative integer, got {self.noops!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        check_nonnegative_int("noops", self.noops)
+        check_nonnegative_int("seed", self.seed)
 
     @property
     def num_shards(self) -> int:

@@ -40,7 +40,7 @@ import torch
 from torch import Tensor
 from torch.distributions import Distribution
 
-from skillplan._validation import check_choice, check_positive_int
+from skillplan._validation import check_choice, check_nonnegative_int, check_positive_int
 from skillplan.fitting import fit_pose_mixture
 from skillplan.losses import LOSSES, PROJECTIONS
 from skillplan.planning import TERMINALS, Evaluation, Problem
@@ -134,9 +134,7 @@ class PlannerConfig:
         if not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps!r}")
         for name in ("refine_rounds", "restarts"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+            check_nonnegative_int(name, getattr(self, name))
         if self.elites > self.samples:
             raise ValueError("elites must not exceed samples")
         if not 0.0 <= self.accept <= 1.0:

@@ -31,7 +31,7 @@ import torch
 from tqdm.auto import tqdm
 
 from skillplan._paths import TRAINING_DIR, resolve_shipped
-from skillplan._validation import check_positive_int
+from skillplan._validation import check_nonnegative_int, check_positive_int
 from skillplan.skills.checkpoint import CHECKPOINT_FORMAT
 from skillplan.skills.dataset import DatasetError, PushDataset, load_dataset, manifest_digest
 from skillplan.skills.e3 import CLASSES, e3_comparison, fresh_middle, tipping_height
@@ -92,9 +92,7 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "patience", "samples"):
             check_positive_int(name, getattr(self, name))
         for name in ("sim_repeats", "fresh_pushes"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+            check_nonnegative_int(name, getattr(self, name))
         if not 0 < self.monitor_fraction < 1:
             raise ValueError(f"monitor_fraction must lie in (0, 1), got {self.monitor_fraction}")
         if self.learning_rate <= 0 or self.weight_decay < 0 or self.grad_clip <= 0:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from skillplan._validation import check_nonnegative_int
 from skillplan.planning import Evaluation, Problem
 from skillplan.solvers.base import Progress, Solver, SolverResult, penalised
 
@@ -28,8 +29,7 @@ class CoordinateSearch(Solver):
     """
 
     def __init__(self, rounds: int = 4, step_fraction: float = 0.1, penalty: float = 1e3) -> None:
-        if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 0:
-            raise ValueError(f"rounds must be a non-negative integer, got {rounds!r}")
+        check_nonnegative_int("rounds", rounds)
         if not 0 < step_fraction <= 1:
             raise ValueError(f"step_fraction must lie in (0, 1], got {step_fraction}")
         self.rounds, self.step_fraction, self.penalty = rounds, step_fraction, penalty

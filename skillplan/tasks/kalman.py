@@ -21,7 +21,12 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from skillplan._validation import check_covariance, check_event_vector, check_square
+from skillplan._validation import (
+    check_covariance,
+    check_event_vector,
+    check_nonnegative_int,
+    check_square,
+)
 
 
 def double_integrator(
@@ -136,8 +141,7 @@ def kalman_project(
         Means ``[steps + 1, ..., n]`` and covariances ``[steps + 1, ..., n, n]``;
         index ``h`` is the belief ``h`` steps ahead (index 0 the input).
     """
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
-        raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    check_nonnegative_int("steps", steps)
     means, covs = [mean], [cov]
     for _ in range(steps):
         mean, cov = kalman_predict(mean, cov, F, Q)
