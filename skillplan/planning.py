@@ -53,6 +53,20 @@ LOSS_METHODS = (*METHODS, "sigma_points")
 TERMINALS = ("particles", "fit")
 
 
+def check_particle_scoring(terminal: str, loss: str, projection: str) -> None:
+    """Refuse a loss that raw particles cannot give: they have no density, so
+    ``terminal="particles"`` scores the I-projection cross-entropy only."""
+    check_choice("terminal", terminal, TERMINALS)
+    check_choice("loss", loss, LOSSES)
+    check_choice("projection", projection, PROJECTIONS)
+    if terminal == "particles" and (loss != "ce" or projection != "I"):
+        raise ValueError(
+            f"terminal='particles' gives the I-projection cross-entropy only (particles "
+            f"have no density for loss={loss!r}, projection={projection!r}); "
+            "use terminal='fit'"
+        )
+
+
 def fit_gaussian_terminal(x: Tensor, weights: Tensor) -> Distribution:
     """The default terminal fit: the maximum-likelihood Gaussian of ``x [..., S, d]``."""
     return fit_gaussian(x, weights, reg=1e-9)
@@ -191,12 +205,7 @@ class Problem:
                 raise ValueError("a particle belief is propagated by MonteCarloChain")
             if loss_method == "sigma_points":
                 raise ValueError("loss_method 'sigma_points' needs a Gaussian belief")
-            if terminal == "particles" and (loss != "ce" or projection != "I"):
-                raise ValueError(
-                    f"terminal='particles' gives the I-projection cross-entropy only (particles "
-                    f"have no density for loss={loss!r}, projection={projection!r}); "
-                    "use terminal='fit'"
-                )
+            check_particle_scoring(terminal, loss, projection)
         elif isinstance(propagator, MonteCarloChain):
             raise ValueError("MonteCarloChain propagates a ParticleBelief, not a Gaussian")
         elif terminal != "particles" or terminal_fit is not None:

@@ -42,8 +42,7 @@ from torch.distributions import Distribution
 
 from skillplan._validation import check_choice, check_nonnegative_int, check_positive_int
 from skillplan.fitting import fit_pose_mixture
-from skillplan.losses import LOSSES, PROJECTIONS
-from skillplan.planning import TERMINALS, Evaluation, Problem
+from skillplan.planning import Evaluation, Problem, check_particle_scoring
 from skillplan.propagation import ParticleBelief, ParticleTrajectory
 from skillplan.skills.push_problem import (
     PushCosts,
@@ -143,15 +142,8 @@ class PlannerConfig:
             raise ValueError(f"tolerance must lie in [0, 1], got {self.tolerance}")
         if not 0 < self.min_std <= self.init_std:
             raise ValueError("need 0 < min_std <= init_std")
-        check_choice("loss", self.loss, LOSSES)
-        check_choice("projection", self.projection, PROJECTIONS)
-        check_choice("terminal", self.terminal, TERMINALS)
+        check_particle_scoring(self.terminal, self.loss, self.projection)
         check_choice("solver", self.solver, SOLVERS)
-        if self.terminal == "particles" and (self.loss, self.projection) != ("ce", "I"):
-            raise ValueError(
-                f"loss {self.loss!r} with projection {self.projection!r} needs terminal 'fit' "
-                "(particles have no density)"
-            )
         check_positive_int("fit_components", self.fit_components)
 
     @property
