@@ -9,6 +9,7 @@ from torch.distributions import Distribution, constraints
 from skillplan._types import Shape
 from skillplan._validation import check_event_vector
 from skillplan.distributions import Gaussian
+from skillplan.fitting import weighted_moments
 from skillplan.losses import register_cross_entropy
 
 __all__ = ["GaussianBelief", "ParticleBelief"]
@@ -69,12 +70,11 @@ class ParticleBelief(Distribution):
 
     @property
     def mean(self) -> Tensor:
-        return (self.weights.unsqueeze(-1) * self.samples).sum(-2)
+        return weighted_moments(self.samples, self.weights)[0]
 
     @property
     def covariance_matrix(self) -> Tensor:
-        d = self.samples - self.mean.unsqueeze(-2)
-        return (self.weights[..., None, None] * d.unsqueeze(-1) * d.unsqueeze(-2)).sum(-3)
+        return weighted_moments(self.samples, self.weights)[1]
 
     def sample(self, sample_shape: Shape = torch.Size()) -> Tensor:
         """Resample particles by weight, ``[*sample_shape, ..., n]``."""

@@ -24,6 +24,7 @@ from torch import Tensor
 from skillplan._validation import check_finite
 from skillplan.beliefs import ParticleBelief
 from skillplan.dynamics import Dynamics
+from skillplan.fitting import weighted_moments
 
 __all__ = ["MonteCarloChain", "ParticleTrajectory", "chain_samples"]
 
@@ -80,13 +81,16 @@ class ParticleTrajectory:
     @property
     def means(self) -> Tensor:
         """Weighted particle means ``[..., T + 1, n]``."""
-        return (self.weights.unsqueeze(-1) * self.particles).sum(-2)
+        return self._moments()[0]
 
     @property
     def covariances(self) -> Tensor:
         """Weighted (biased) particle covariances ``[..., T + 1, n, n]``."""
-        d = self.particles - self.means.unsqueeze(-2)
-        return (self.weights[:, None, None] * d.unsqueeze(-1) * d.unsqueeze(-2)).sum(-3)
+        return self._moments()[1]
+
+    def _moments(self) -> tuple[Tensor, Tensor]:
+        weights = self.weights.expand(self.particles.shape[:-1])
+        return weighted_moments(self.particles, weights)
 
     def belief(self, t: int) -> ParticleBelief:
         """Belief at step ``t`` (negative indices count from the end), batch ``[...]``."""

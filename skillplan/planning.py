@@ -232,6 +232,7 @@ class Problem:
         self.propagator: Propagator | MonteCarloChain = propagator or UnscentedTransform(2.0)
         self.goal_weight = float(goal_weight)
         self.state_dim = initial_belief.event_shape[0]
+        self.dtype: torch.dtype = initial_belief.mean.dtype
         self.action_dim = dynamics.action_dim
         self.action_bounds = None if action_bounds is None else self._check_bounds(action_bounds)
         beta = getattr(self.propagator, "beta", math.sqrt(self.state_dim))
@@ -250,10 +251,6 @@ class Problem:
         if not bool((high > low).all()):
             raise ValueError("action bounds need high > low")
         return low.to(self.dtype), high.to(self.dtype)
-
-    @property
-    def dtype(self) -> torch.dtype:
-        return self.initial_belief.mean.dtype
 
     def clip(self, actions: Tensor) -> Tensor:
         """Clamp ``actions [..., T, m]`` to the action bounds."""
