@@ -155,14 +155,14 @@ class Bimodal(Dynamics):
 
 
 def test_batched_gmm_terminal_fit_matches_scikit_learn_on_chained_particles():
-    fits = []
+    fits = []  # what the Problem fitted, to compare with scikit-learn
+
+    def fit(x, w):
+        fits.append(fit_gmm(x, 2, seed=0, tol=1e-10))
+        return fits[-1]
+
     problem = Problem(
-        Bimodal(),
-        particles(500, 0.05),
-        GOAL,
-        horizon=1,
-        terminal="fit",
-        terminal_fit=lambda x, w: fits.append(fit_gmm(x, 2, seed=0, tol=1e-10)) or fits[-1],
+        Bimodal(), particles(500, 0.05), GOAL, horizon=1, terminal="fit", terminal_fit=fit
     )
     actions = torch.tensor([[[0.0, 0.0]], [[1.0, -1.0]], [[-0.3, 0.4]]], dtype=D)
     ev = problem.evaluate(actions, torch.Generator().manual_seed(5))

@@ -13,6 +13,7 @@ from scipy.special import hyp1f1
 from skillplan.distributions.bingham import (
     Bingham,
     bingham_log_normalizer,
+    bingham_log_normalizer_derivatives,
     bingham_moment_derivatives,
 )
 
@@ -154,6 +155,26 @@ def test_normalizer_gradient_matches_finite_differences():
     with torch.no_grad():  # works (and stays detached) without grad mode
         g = bingham_moment_derivatives(Z)
     assert not g.requires_grad and torch.allclose(g.sum(-1), torch.ones(2, dtype=F64))
+
+
+def test_closed_form_derivatives_match_autograd():
+    """The gradient and Hessian the MLE's Newton uses, against autograd of log F, from
+    near-uniform to very concentrated (one axis at the fit's floor)."""
+    Z = torch.tensor(
+        [
+            [-0.01, -0.005, -0.001, 0.0],
+            [-7.0, -3.0, -0.5, 0.0],
+            [-300.0, -20.0, -20.0, 0.0],
+            [-1e5, -1622.0, -3.0, 0.0],
+        ],
+        dtype=F64,
+    )
+    log_f, grad, hess = bingham_log_normalizer_derivatives(Z)
+    torch.testing.assert_close(log_f, bingham_log_normalizer(Z), rtol=0, atol=1e-12)
+    torch.testing.assert_close(grad, bingham_moment_derivatives(Z), rtol=1e-9, atol=1e-13)
+    for z, h in zip(Z, hess, strict=True):
+        auto = torch.autograd.functional.hessian(bingham_log_normalizer, z)
+        torch.testing.assert_close(h, auto, rtol=1e-7, atol=1e-12)
 
 
 def test_moment_derivatives_differentiable_for_mle():
