@@ -151,7 +151,8 @@ def _bingham_concentrations(s: Tensor, iters: int = 50) -> Tensor:
 
     ``s [..., 4]`` are scatter eigenvalues in ascending order. The log-likelihood
     ``sum_i s_i Z_i - log F(Z)`` is concave (an exponential family), its Hessian
-    is minus the covariance of the sufficient statistics.
+    is minus the covariance of the sufficient statistics. Each accepted full step
+    keeps the derivatives it was checked with for the next iteration.
     """
     s = s.to(torch.float64).clamp_min(1e-12)
     # Gaussian approximation of a concentrated Bingham: E[(m_i^T x)^2] ~ -1 / (2 Z_i).
@@ -162,33 +163,46 @@ def _bingham_concentrations(s: Tensor, iters: int = 50) -> Tensor:
         full = torch.cat([z3, zero], -1)
         return (s[..., :3] * z3).sum(-1) - bingham_log_normalizer(full)
 
-    current = objective(z)
+    def derivatives(z3: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Objective, its ascent gradient and the (negated) Hessian at ``z3``."""
+        log_f, grad_full, hess_full = bingham_log_normalizer_derivatives(torch.cat([z3, zero], -1))
+        value = (s[..., :3] * z3).sum(-1) - log_f
+        return value, s[..., :3] - grad_full[..., :3], hess_full[..., :3, :3]
+
+    current, grad, hess = derivatives(z)
     active = torch.ones(current.shape, dtype=torch.bool)  # elements still improving
     eye = torch.eye(3, dtype=z.dtype)
     for _ in range(iters):
-        _, grad_full, hess_full = bingham_log_normalizer_derivatives(torch.cat([z, zero], -1))
-        grad = s[..., :3] - grad_full[..., :3]  # ascent direction of the objective
         # converged where the gradient vanishes, or points out of the box [-floor, 0]
         outward = ((z <= -_Z_FLOOR) & (grad < 0)) | ((z >= 0) & (grad > 0))
         active &= torch.where(outward, 0.0, grad).abs().amax(-1) >= 1e-9
         if not bool(active.any()):
             break
-        hess = hess_full[..., :3, :3]  # Cov of the sufficient statistics
         step = torch.linalg.solve(hess + 1e-12 * eye, grad.unsqueeze(-1)).squeeze(-1)
         step = torch.where(active.unsqueeze(-1), step, 0.0)
+        # the full Newton step, with derivatives for the next iteration where it is taken
+        trial = (z + step).clamp(-_Z_FLOOR, 0.0)
+        value, trial_grad, trial_hess = derivatives(trial)
+        ok = (value >= current - 1e-12) | ~active
+        full_step = bool(ok.all())
         scale = torch.ones_like(current)
-        for _ in range(30):  # backtracking: accept where the likelihood does not drop
-            trial = (z + scale.unsqueeze(-1) * step).clamp(-_Z_FLOOR, 0.0)
-            value = objective(trial)
+        for _ in range(30 if not full_step else 0):  # backtracking where the likelihood drops
+            scale = torch.where(ok, scale, scale / 2)
+            trial = torch.where(
+                ok.unsqueeze(-1), trial, (z + scale.unsqueeze(-1) * step).clamp(-_Z_FLOOR, 0.0)
+            )
+            value = torch.where(ok, value, objective(trial))
             ok = (value >= current - 1e-12) | ~active
             if bool(ok.all()):
                 break
-            scale = torch.where(ok, scale, scale / 2)
         # an element whose line search found no better point is at the optimum to the
         # quadrature's accuracy (~1e-10 relative), even if its gradient is above 1e-9
         active &= ok & (value - current > 1e-12 * (1 + current.abs()))
         z = torch.where(ok.unsqueeze(-1), trial, z)
-        current = torch.where(ok, value, current)
+        if full_step:
+            current, grad, hess = value, trial_grad, trial_hess
+        else:
+            current, grad, hess = derivatives(z)
     return torch.cat([z, zero], -1)
 
 

@@ -123,14 +123,20 @@ def bingham_moment_derivatives(Z: Tensor) -> Tensor:
     return grad
 
 
-def _bessel_ratio(x: Tensor) -> tuple[Tensor, Tensor]:
-    """``r = I1(x) / I0(x)`` (``d/dx log I0``) and ``r' = 1 - r / x - r^2`` (``1/2`` at 0)."""
+def _log_i0_and_ratio(x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """``log I0(x)``, ``r = I1(x) / I0(x)`` (``d/dx log I0``) and ``r' = 1 - r / x - r^2``.
+
+    From the scaled Bessel functions alone, ``log I0 = |x| + log i0e(|x|)``: no
+    autograd goes through it (the closed-form derivatives below), so the kink of
+    ``|x|`` at 0 does no harm. ``r' = 1/2`` at 0.
+    """
     ax = x.abs()
-    r = torch.sign(x) * torch.special.i1e(ax) / torch.special.i0e(ax)
+    i0e = torch.special.i0e(ax)
+    r = torch.sign(x) * torch.special.i1e(ax) / i0e
     small = ax < 1e-3
     safe = torch.where(small, torch.ones_like(x), x)
     slope = torch.where(small, 0.5 - 0.1875 * x.square(), 1 - r / safe - r.square())
-    return r, slope
+    return ax + i0e.log(), r, slope
 
 
 def bingham_log_normalizer_derivatives(Z: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -153,11 +159,11 @@ def bingham_log_normalizer_derivatives(Z: Tensor) -> tuple[Tensor, Tensor, Tenso
     u, v, log_w = _tanh_sinh_nodes(z.device)
     z1, z2, z3, z4 = (c.unsqueeze(-1) for c in z.unbind(-1))
     a, b = u * (z1 - z2) / 2, v * (z3 - z4) / 2
-    log_integrand = u * (z1 + z2) / 2 + v * (z3 + z4) / 2 + _log_i0(a) + _log_i0(b) + log_w
+    log_i0a, ra, sa = _log_i0_and_ratio(a)
+    log_i0b, rb, sb = _log_i0_and_ratio(b)
+    log_integrand = u * (z1 + z2) / 2 + v * (z3 + z4) / 2 + log_i0a + log_i0b + log_w
     log_f = _LOG_AREA_S3 + log_integrand.logsumexp(-1)
     p = log_integrand.softmax(-1)  # [..., J]
-    ra, sa = _bessel_ratio(a)
-    rb, sb = _bessel_ratio(b)
     hu, hv = (u / 2).expand_as(a), (v / 2).expand_as(b)
     d = torch.stack([hu * (1 + ra), hu * (1 - ra), hv * (1 + rb), hv * (1 - rb)], -1)
     grad = (p.unsqueeze(-1) * d).sum(-2)  # [..., 4]
