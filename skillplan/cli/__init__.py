@@ -8,6 +8,8 @@ into one line on stderr and exit code 2.
 from __future__ import annotations
 
 import sys
+import warnings
+from typing import Any
 
 import typer
 
@@ -49,9 +51,15 @@ for _name, _group in (("plan", plan_app), ("bench", bench_app)):
         app.add_typer(_group, name=_name)
 
 
+def _one_line_warning(message: Warning | str, *args: Any, **kwargs: Any) -> None:
+    typer.echo(f"skillplan: warning: {message}", err=True)
+
+
 def main() -> None:
-    """Console entry point: ``ValueError`` -> one line on stderr, exit code 2."""
+    """Console entry point: ``ValueError`` -> one line on stderr, exit code 2; a warning
+    (e.g. a mesh that is not watertight) -> one line on stderr."""
     configure_threads()
+    warnings.showwarning = _one_line_warning
     try:
         app()
     except ValueError as err:

@@ -37,6 +37,14 @@ def collect(
         float,
         typer.Option(help="Fraction of pushes aimed at the middle of a face (0 to 1)."),
     ] = 0.0,
+    object_file: Annotated[
+        str,
+        typer.Option(
+            "--object",
+            help="The pushed object: a mesh (OBJ/STL/PLY/GLB, metres), an object TOML, "
+            "or a shipped object's name.",
+        ),
+    ] = "bottle",
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
@@ -55,19 +63,23 @@ def collect(
       skillplan collect --out data/push-sample --pushes 300 --shard-size 25 --rerun pushes.rrd
 
       skillplan collect --out data/push-60k --pushes 60000 --shard-size 250 --focus 0.3333
+
+      skillplan collect --out data/push-mug --pushes 20000 --object mug.toml
     """
     from skillplan.skills.collect import CollectSpec
     from skillplan.skills.collect import collect as run_collect
+    from skillplan.skills.object_geometry import ObjectGeometry
     from skillplan.skills.sampling import PushSampling
     from skillplan.skills.scene import SceneConfig
 
     seed_everything(seed)
+    obj = ObjectGeometry.load(object_file).spec  # one-line errors before any work
     spec = CollectSpec(
         pushes=pushes,
         seed=seed,
         noops=noops,
         shard_size=shard_size,
-        scene=SceneConfig(pusher=pusher, sampling=PushSampling(focus=focus)),
+        scene=SceneConfig(pusher=pusher, object=obj, sampling=PushSampling(focus=focus)),
     )
     report = run_collect(out, spec, workers=workers, resume=resume, progress=progress)
     if rerun is not None:

@@ -1,4 +1,4 @@
-"""``skillplan solve``: push the bottle into the cabinet (Sec. 8.5, App. E.1 and E.4)."""
+"""``skillplan solve``: push the scene's object into the cabinet (Sec. 8.5, App. E.1 and E.4)."""
 
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ def solve(
     rerun: RerunOption = None,
     figure: FigureOption = None,
 ) -> None:
-    """Plan pushes that put the bottle in the scene's cabinet, and optionally execute them.
+    """Plan pushes that put the scene's object in its cabinet, and optionally execute them.
 
     Generates the goal mixture over resting poses inside the cabinet (App. E.1),
     searches 1- then 2-push plans with CEM scored by Monte Carlo chaining through

@@ -14,11 +14,16 @@ def _collect_command(manifest: dict, data: Path) -> str:
     """The ``skillplan collect`` line that regenerates the dataset of ``manifest``."""
     scene = manifest["scene"]
     focus = scene["sampling"].get("focus", 0.0)  # absent from datasets collected before it
-    return (
+    command = (
         f"skillplan collect --out {data} --pushes {manifest['pushes']} "
         f"--shard-size {manifest['shard_size']} --noops {manifest['noops_per_push']} "
         f"--pusher {scene['pusher']} --seed {manifest['seed']}"
     ) + (f" --focus {focus}" if focus else "")
+    if "object" in scene:  # any object but the shipped bottle: the dataset's own copy
+        from skillplan.skills.dataset import OBJECT_FILE
+
+        command += f" --object {data / OBJECT_FILE}"
+    return command
 
 
 @app.command("train")

@@ -3,7 +3,10 @@
 Modules (import the one you need; this package imports nothing on its own, so
 that loading a dataset does not pull in the simulator):
 
-- :mod:`~skillplan.skills.bottle`: the generated cleaner bottle, its three resting poses.
+- :mod:`~skillplan.skills.objects`: objects as files (mesh, object TOML), their identity.
+- :mod:`~skillplan.skills.object_geometry`: hull, mass, inertia, resting poses of any object.
+- :mod:`~skillplan.skills.bottle`, :mod:`~skillplan.skills.bottle_mesh`: the shipped bottle's
+  dimensions and the generator that wrote its mesh.
 - :mod:`~skillplan.skills.sampling`: initial poses, push parameters, domain randomisation.
 - :mod:`~skillplan.skills.scene`: the PyBullet scene and the push skill.
 - :mod:`~skillplan.skills.pushers`: the kinematic end effector, the velocity profile.
@@ -17,7 +20,8 @@ that loading a dataset does not pull in the simulator):
 - :mod:`~skillplan.skills.goals`: the "object in cabinet" goal mixture (App. E.1).
 - :mod:`~skillplan.skills.pushes`: the planner's push coordinates and their layout.
 - :mod:`~skillplan.skills.costs`: penetration costs of pushes and predicted poses (App. E.4).
-- :mod:`~skillplan.skills.planner`: Monte Carlo chaining and CEM over push sequences (Sec. 8.5).
+- :mod:`~skillplan.skills.push_problem`, :mod:`~skillplan.skills.planner`: push plans as core
+  Problems over particle beliefs, solved by the core solvers (Sec. 8.5).
 - :mod:`~skillplan.skills.execute`: running a plan in PyBullet many times.
 - :mod:`~skillplan.skills.solve`, :mod:`~skillplan.skills.solve_record`: ``skillplan solve``.
 """

@@ -13,7 +13,7 @@ import torch
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
-from skillplan.skills.bottle import BottleGeometry
+from skillplan.skills.object_geometry import ObjectGeometry
 
 __all__ = ["Box", "hull_points", "quat_matrices"]
 
@@ -57,7 +57,7 @@ def quat_matrices(q: NDArray[np.float64]) -> NDArray[np.float64]:
     return roma.unitquat_to_rotmat(torch.from_numpy(np.asarray(q, dtype=np.float64))).numpy()
 
 
-def hull_points(poses: ArrayLike, geometry: BottleGeometry) -> NDArray[np.float64]:
+def hull_points(poses: ArrayLike, geometry: ObjectGeometry) -> NDArray[np.float64]:
     """World positions ``[..., V, 3]`` of the hull vertices at object poses ``[..., 7]``."""
     p = np.asarray(poses, dtype=np.float64)
     rot = quat_matrices(p[..., 3:])

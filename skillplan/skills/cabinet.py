@@ -10,8 +10,12 @@ optional, unknown keys and tables are errors; lengths in metres)::
 
     name = "cabinet-tall"
     description = "..."
-    [object]                 # the initial belief of the bottle
-    resting = "upright"      # upright | front | back
+    [object]                 # the object and its initial belief
+    mesh = "bottle"          # optional: a shipped object's name (default "bottle"), or a
+                             # mesh file or object TOML, relative to the scene file
+    resting = "upright"      # the named resting pose (the bottle's: upright | front | back)
+    # down = [0.0, 1.0, 0.0] # or: the object-frame direction pointing down (the nearest
+                             # resting pose); give resting or down
     position = [0.66, 0.0]   # world x, y of the object's centre of mass
     yaw_deg = 0.0            # about world z, on top of the resting orientation
     position_std = 0.005     # m, per axis
@@ -55,8 +59,9 @@ import trimesh
 from numpy.typing import ArrayLike, NDArray
 
 from skillplan._paths import SCENES_DIR, resolve_shipped
-from skillplan.skills.bottle import POSE_NAMES, BottleGeometry
 from skillplan.skills.boxes import Box, hull_points, quat_matrices
+from skillplan.skills.object_geometry import ObjectGeometry
+from skillplan.skills.objects import ObjectSpec, load_object
 from skillplan.skills.sampling import _place
 
 __all__ = [
@@ -72,7 +77,7 @@ __all__ = [
 
 @dataclass(frozen=True, eq=False)
 class CabinetScene:
-    """A counter, a cabinet with shelves, the bottle's initial belief and the goal settings.
+    """A counter, a cabinet with shelves, the object and its initial belief, the goal settings.
 
     Build one with :func:`load_scene`, which also checks it against the object.
     Angles are stored in radians; see the module docstring for the meaning of each
@@ -82,7 +87,9 @@ class CabinetScene:
     name: str
     description: str
     source: Path | None
-    object_resting: int
+    object: ObjectSpec
+    object_resting: str | None
+    object_down: tuple[float, float, float] | None
     object_position: NDArray[np.float64]
     object_yaw: float
     position_std: float
@@ -124,8 +131,8 @@ class CabinetScene:
             raise ValueError("goal samples and min_samples must be positive integers")
         if self.object_position.shape != (2,) or not np.all(np.isfinite(self.object_position)):
             raise ValueError("object position must be two finite numbers [x, y]")
-        if not 0 <= self.object_resting < len(POSE_NAMES):
-            raise ValueError(f"object resting must be one of {', '.join(POSE_NAMES)}")
+        if (self.object_resting is None) == (self.object_down is None):
+            raise ValueError("[object] needs one of resting (a pose name) or down = [x, y, z]")
         self._check_shelves()
         n = len(self.shelves) + 1
         if not 0 <= self.goal_compartment < n:
@@ -204,16 +211,24 @@ class CabinetScene:
         (x0, y0, _), (x1, y1, _) = self.interior
         return Box.from_bounds(f"compartment{i}", [x0, y0, floors[i]], [x1, y1, ceilings[i]])
 
-    def initial_pose(self, geometry: BottleGeometry) -> NDArray[np.float64]:
+    def resting_index(self, geometry: ObjectGeometry) -> int:
+        """Index of the initial resting pose: the named one, or the nearest to ``down``."""
+        if self.object_down is not None:
+            return geometry.nearest_pose(self.object_down)
+        assert self.object_resting is not None  # one of the two (__post_init__)
+        return geometry.pose_index(self.object_resting)
+
+    def initial_pose(self, geometry: ObjectGeometry) -> NDArray[np.float64]:
         """World pose ``[7]`` of the object frame for the mean initial belief.
 
         The resting quaternion composed with ``object_yaw`` about world ``z``, the
         centre of mass above ``object_position``, resting on the counter.
         """
-        return _place(geometry, self.object_resting, self.object_position, self.object_yaw)
+        index = self.resting_index(geometry)
+        return _place(geometry, index, self.object_position, self.object_yaw)
 
     def contains(
-        self, poses: ArrayLike, geometry: BottleGeometry, index: int | None = None
+        self, poses: ArrayLike, geometry: ObjectGeometry, index: int | None = None
     ) -> NDArray[np.bool_]:
         """Whether every hull vertex at each pose ``[N, 7]`` is inside the compartment, ``[N]``."""
         inside = self.compartment(index).contains(hull_points(poses, geometry))
@@ -225,24 +240,30 @@ class CabinetScene:
         assert isinstance(mesh, trimesh.Trimesh)
         return mesh
 
-    def check_object(self, geometry: BottleGeometry) -> None:
+    def check_object(self, geometry: ObjectGeometry) -> None:
         """Raise ``ValueError`` if the object cannot start where it does or never fits.
 
-        The goal compartment must be taller than the object in its lowest resting
-        pose, and the object's initial hull (its bounding box) must stay clear of
-        the cabinet's bounding box.
+        The object must fit the goal compartment in at least one resting pose (its
+        height below the compartment's, its footprint inside the floor at some yaw,
+        tried every 5 degrees), and its initial hull (its bounding box) must stay
+        clear of the cabinet's bounding box.
         """
-        tops = []
-        for p in geometry.poses:
-            tops.append(
-                float(hull_points(np.r_[0.0, 0.0, p.height, p.quaternion], geometry)[:, 2].max())
-            )
         room = self.compartment()
-        clear = float(2 * room.half_extents[2])
-        if clear <= min(tops):
+        size = 2 * room.half_extents  # x (depth), y (width), z (height)
+        yaws = np.deg2rad(np.arange(0.0, 180.0, 5.0))
+        turn = np.stack([np.cos(yaws), -np.sin(yaws), np.sin(yaws), np.cos(yaws)], -1)
+        fits = False
+        for p in geometry.poses:
+            pts = hull_points(np.r_[0.0, 0.0, p.height, p.quaternion], geometry)
+            planar = pts[:, :2] @ turn.reshape(-1, 2, 2).transpose(0, 2, 1)  # [Y, V, 2]
+            extent = planar.max(axis=1) - planar.min(axis=1)  # [Y, 2]
+            floor = bool(((extent[:, 0] < size[0]) & (extent[:, 1] < size[1])).any())
+            fits |= floor and float(pts[:, 2].max()) < size[2]
+        if not fits:
             raise ValueError(
-                f"goal compartment {self.goal_compartment} is {clear:g} m high, lower than the "
-                f"object's lowest resting height {min(tops):g} m: no pose can fit"
+                f"object {geometry.name} fits goal compartment {self.goal_compartment} "
+                f"({size[0]:g} x {size[1]:g} x {size[2]:g} m, depth x width x height) in no "
+                "resting pose"
             )
         pts = hull_points(self.initial_pose(geometry), geometry)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -260,7 +281,9 @@ class CabinetScene:
 _SCHEMA: dict[str, dict[str, tuple[type, bool]]] = {
     "": {"name": (str, True), "description": (str, True)},
     "object": {
-        "resting": (str, True),
+        "mesh": (str, False),
+        "resting": (str, False),
+        "down": (list, False),
         "position": (list, True),
         "yaw_deg": (float, True),
         "position_std": (float, True),
@@ -332,10 +355,9 @@ def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> Cabinet
     """A :class:`CabinetScene` from parsed TOML (geometry-independent checks only)."""
     p = _parse(data)
     obj, cab, goal = p["object"], p["cabinet"], p["goal"]
-    if obj["resting"] not in POSE_NAMES:
-        raise ValueError(
-            f"[object] resting must be one of {', '.join(POSE_NAMES)}, got {obj['resting']!r}"
-        )
+    down = obj.get("down")
+    if down is not None and len(down) != 3:
+        raise ValueError(f"[object] down must hold 3 numbers [x, y, z], got {down}")
     if len(obj["position"]) != 2 or len(goal["position_std"]) != 2:
         raise ValueError("[object] position and [goal] position_std must hold 2 numbers (x, y)")
     extra = {}
@@ -349,7 +371,9 @@ def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> Cabinet
         name=p[""]["name"],
         description=p[""]["description"],
         source=source,
-        object_resting=POSE_NAMES.index(obj["resting"]),
+        object=_scene_object(obj.get("mesh", "bottle"), source),
+        object_resting=obj.get("resting"),
+        object_down=None if down is None else (down[0], down[1], down[2]),
         object_position=np.asarray(obj["position"], dtype=np.float64),
         object_yaw=float(np.deg2rad(obj["yaw_deg"])),
         position_std=obj["position_std"],
@@ -371,22 +395,28 @@ def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> Cabinet
     )
 
 
+def _scene_object(value: str, source: Path | None) -> ObjectSpec:
+    """The object a scene's ``mesh`` names: a shipped name, or a file beside the scene."""
+    if source is not None and ("/" in value or "." in value):
+        return load_object(source.parent / value)
+    return load_object(value)
+
+
 def list_scenes() -> list[str]:
     """Names of the shipped scenes (``data/scenes/*.toml``)."""
     return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
 
 
-def load_scene(name_or_path: str | Path, geometry: BottleGeometry | None = None) -> CabinetScene:
+def load_scene(name_or_path: str | Path) -> CabinetScene:
     """Read a scene: a bare name from ``data/scenes/``, anything else as a path.
 
-    The scene is checked against ``geometry`` (default: the shipped bottle), see
-    :meth:`CabinetScene.check_object`.
+    The scene is checked against its object (:meth:`CabinetScene.check_object`).
 
     Raises:
         ValueError: one line naming the file and the problem (unknown scene, TOML
             syntax, unknown/missing keys, wrong types, non-positive sizes, overlapping
             or floating shelves, compartment out of range or too low, a cabinet
-            overlapping the object's initial pose).
+            overlapping the object's initial pose, a bad object file or pose).
     """
     path = resolve_shipped(name_or_path, SCENES_DIR, "scene", "--scene")
     try:
@@ -395,7 +425,7 @@ def load_scene(name_or_path: str | Path, geometry: BottleGeometry | None = None)
         raise ValueError(f"scene {path}: not valid TOML: {err}") from err
     try:
         scene = scene_from_dict(data, source=path)
-        scene.check_object(geometry or BottleGeometry.build())
+        scene.check_object(ObjectGeometry.load(scene.object))
     except ValueError as err:
         raise ValueError(f"scene {path}: {err}") from err
     return scene

@@ -24,7 +24,7 @@ import json
 import os
 import platform
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,8 @@ from skillplan.skills.dataset import (
     COLUMNS,
     FORMAT,
     MANIFEST,
+    OBJECT_FILE,
+    OBJECT_MESH,
     SCHEMA_VERSION,
     DatasetError,
     load_columns,
@@ -49,6 +51,8 @@ from skillplan.skills.dataset import (
     verify_dataset,
 )
 from skillplan.skills.dataset import write_shard as _write_shard
+from skillplan.skills.object_geometry import ObjectGeometry
+from skillplan.skills.objects import load_mesh, write_exact_obj, write_object_toml
 from skillplan.skills.sampling import push_seed
 from skillplan.skills.scene import SceneConfig
 from skillplan.skills.simulate import GENERATOR, Job, run_jobs, simulate_bare
@@ -99,14 +103,16 @@ class CollectSpec:
         return Job(index, indices, seeds, self.noops)
 
     def identity(self) -> dict[str, Any]:
-        """Everything that fixes the dataset's content (hashed into the fingerprint)."""
-        from skillplan.skills.bottle import BottleGeometry
+        """Everything that fixes the dataset's content (hashed into the fingerprint).
 
-        scene = asdict(self.scene)
+        The object enters by its identity (:meth:`SceneConfig.identity`): mesh
+        content and physical properties, not its file's path.
+        """
+        scene = self.scene.identity()
         if scene["sampling"]["focus"] == 0:  # as before focusing existed: same fingerprints
             for key in _FOCUS_KEYS:
                 del scene["sampling"][key]
-        return {
+        identity = {
             "schema_version": SCHEMA_VERSION,
             "generator": GENERATOR,
             "seed": self.seed,
@@ -115,8 +121,15 @@ class CollectSpec:
             "shard_size": self.shard_size,
             "val_every": self.val_every,
             "scene": scene,
-            "bottle_mesh_sha256": BottleGeometry.build(self.scene.bottle).digest,
         }
+        if "bottle" in scene:  # as before objects were files: same fingerprints
+            identity["bottle_mesh_sha256"] = ObjectGeometry.load(self.scene.object).digest
+        return identity
+
+    def report(self) -> dict[str, Any]:
+        """The spec as JSON data (the object by its identity)."""
+        plain = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "scene"}
+        return {**plain, "scene": self.identity()["scene"]}
 
 
 _FOCUS_KEYS = ("focus", "focus_angle_deg", "focus_offset")
@@ -219,7 +232,11 @@ def _manifest(spec: CollectSpec, fp: str, done: dict[int, dict]) -> dict[str, An
         "num_shards": spec.num_shards,
         "scene": identity["scene"],
         "sim": identity["scene"]["sim"],
-        "bottle_mesh_sha256": identity["bottle_mesh_sha256"],
+        "object": {
+            **ObjectGeometry.load(spec.scene.object).identity(),
+            "file": None if "bottle" in identity["scene"] else OBJECT_FILE,
+        },
+        **{k: identity[k] for k in ("bottle_mesh_sha256",) if k in identity},
         "columns": {
             n: {"dtype": d, "shape": list(s), "doc": doc} for n, (d, s, doc) in COLUMNS.items()
         },
@@ -279,6 +296,13 @@ def collect(
     root.mkdir(parents=True, exist_ok=True)
     for stale in stale_temp_files(root):
         stale.unlink()
+    if "bottle" not in spec.identity()["scene"]:  # the dataset keeps a copy of its object
+        obj = spec.scene.object
+        mesh = load_mesh(obj.mesh, watertight=False)
+        write_exact_obj(
+            mesh, root / OBJECT_MESH, f"the mesh of object {obj.name} ({obj.mesh.name})"
+        )
+        write_object_toml(obj, root / OBJECT_FILE, OBJECT_MESH)
     atomic_write_json(root / MANIFEST, _manifest(spec, fp, done))
     todo = [k for k in range(spec.num_shards) if k not in done]
     computed = sum(len(spec.shard_range(k)) for k in todo)
@@ -306,25 +330,26 @@ def collect(
         "out": str(root),
         "pusher": spec.scene.pusher,
         "fingerprint": fp,
-        **_outcomes(root),
-        "config": asdict(spec),
+        **_outcomes(root, ObjectGeometry.load(spec.scene.object)),
+        "config": spec.report(),
     }
 
 
-def _outcomes(root: Path) -> dict[str, Any]:
+def _outcomes(root: Path, geometry: ObjectGeometry) -> dict[str, Any]:
     """Outcome counts over the nominal (not no-op) rows: resting pose before x after, etc."""
     cols, _ = load_columns(root, verify=False)
 
     def col(name: str) -> NDArray:
         return cols[name][~cols["noop"]]
 
+    names = [p.name for p in geometry.poses]
     init, final = col("initial_resting").astype(int), col("final_resting").astype(int)
-    table = np.zeros((3, 4), dtype=int)
+    table = np.zeros((len(names), len(names) + 1), dtype=int)
     np.add.at(table, (init, final + 1), 1)
     return {
         "outcomes": {  # counts[initial][final] over the simulated pushes' rows
-            "initial": ["upright", "front", "back"],
-            "final": ["none", "upright", "front", "back"],
+            "initial": names,
+            "final": ["none", *names],
             "counts": table.tolist(),
         },
         "simulated_fraction": float((col("sim_steps") > 0).mean()),

@@ -25,12 +25,12 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
-from skillplan.skills.bottle import BottleGeometry
+from skillplan.skills.object_geometry import ObjectGeometry
 
 __all__ = ["hull_planes", "segment_clearance"]
 
 
-def hull_planes(geometry: BottleGeometry, inflate: float = 0.0) -> NDArray[np.float64]:
+def hull_planes(geometry: ObjectGeometry, inflate: float = 0.0) -> NDArray[np.float64]:
     """The hull's distinct facet planes ``[F, 4]`` = ``(n, d)`` with ``n . x <= d`` inside.
 
     Args:

@@ -44,6 +44,8 @@ __all__ = [
     "COLUMNS",
     "FORMAT",
     "MANIFEST",
+    "OBJECT_FILE",
+    "OBJECT_MESH",
     "SCHEMA_VERSION",
     "DatasetError",
     "PushDataset",
@@ -62,7 +64,11 @@ __all__ = [
 FORMAT = "skillplan-push-dataset"
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
-_TEMP = re.compile(r"^\.(manifest\.json|shard-\d{5}\.npz)\..+\.tmp$")
+OBJECT_FILE = "object.toml"
+"""A dataset's copy of its object (an object TOML), for any object but the shipped bottle."""
+OBJECT_MESH = "object.obj"
+"""The mesh the copy names (the object's mesh, bit for bit)."""
+_TEMP = re.compile(r"^\.(manifest\.json|shard-\d{5}\.npz|object\.obj|object\.toml)\..+\.tmp$")
 
 COLUMNS: dict[str, tuple[str, tuple[int, ...], str]] = {
     "push_index": ("<i8", (), "index of the push instance (0 .. pushes-1)"),

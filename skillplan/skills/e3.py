@@ -2,8 +2,10 @@
 
 Classes are defined relative to the **measured tipping height** ``h_tip``: the
 ``onset_quantile`` quantile of the push heights of training pushes that toppled an
-upright bottle (where toppling sets in). Low: ``h < h_tip``; middle:
-``h_tip + middle[0] <= h < h_tip + middle[1]``; high: ``h >= h_tip + high_from``.
+upright bottle (where toppling sets in). For any object, "upright" is its first
+resting pose (the bottle's upright; else the most probable) and "toppled" any other.
+Low: ``h < h_tip``; middle: ``h_tip + middle[0] <= h < h_tip + middle[1]``; high:
+``h >= h_tip + high_from``.
 
 Two evaluations, both reported:
 
@@ -11,7 +13,7 @@ Two evaluations, both reported:
   validation shards that touched it (its pose changed). Per class the simulator's
   topple frequency in those rows, and for the model the fraction of predicted
   samples that are physically plausible (in a resting pose at its resting height:
-  :func:`skillplan.skills.bottle.classify_poses`), upright and toppled, and the
+  :func:`skillplan.skills.object_geometry.classify_poses`), upright and toppled, and the
   held-out NLL (MDNs) or the point errors (regressor, which has no density). The
   rows are selected on their outcome (the bottle moved), which the model's
   samples are not (they include its probability of a miss), so for the middle
@@ -24,7 +26,7 @@ Two evaluations, both reported:
   ``sim_repeats`` times under exactly the dataset's randomisation
   (:func:`skillplan.skills.sampling.sample_push` with ``execution``) and the model
   draws ``samples`` outcomes for it; both frequencies count the same event
-  (final pose lying, :func:`~skillplan.skills.bottle.classify_poses`) over the
+  (final pose lying, :func:`~skillplan.skills.object_geometry.classify_poses`) over the
   same pushes, misses included on both sides.
 """
 
@@ -38,6 +40,7 @@ import torch
 from skillplan.skills import se3
 from skillplan.skills.dataset import PushDataset
 from skillplan.skills.models import MixtureDensityNetwork, PointRegressor
+from skillplan.skills.object_geometry import ObjectGeometry, RestingPose, classify_poses
 
 if TYPE_CHECKING:
     from skillplan.skills.scene import SceneConfig
@@ -76,11 +79,10 @@ def _in_class(height: torch.Tensor, h_tip: float, config: TrainConfig) -> dict[s
     }
 
 
-def _resting(poses: torch.Tensor) -> np.ndarray:
-    from skillplan.skills.bottle import BottleGeometry, classify_poses
-
+def _resting(poses: torch.Tensor, rest: list[RestingPose]) -> np.ndarray:
+    """Resting-pose index ``[...]`` of world poses ``[..., 7]`` among ``rest`` (``-1``: none)."""
     p = poses.detach().double().cpu().numpy()
-    return classify_poses(p[..., 3:], list(BottleGeometry.build().poses), p[..., 2])
+    return classify_poses(p[..., 3:], rest, p[..., 2])
 
 
 def _predicted(
@@ -89,10 +91,11 @@ def _predicted(
     push: torch.Tensor,
     samples: int,
     gen: torch.Generator,
+    rest: list[RestingPose],
 ) -> dict[str, Any]:
     """Model side of a class: sample fractions and (MDN) move probability, mode weights."""
     init = initial.unsqueeze(1).expand(-1, samples, 7)
-    pred = _resting(model.sample(init, push.unsqueeze(1), gen))  # [P, S]
+    pred = _resting(model.sample(init, push.unsqueeze(1), gen), rest)  # [P, S]
     row: dict[str, Any] = {
         "plausible_frac": float((pred >= 0).mean()),
         "upright_frac": float((pred == 0).mean()),
@@ -104,7 +107,7 @@ def _predicted(
         mean_pose = se3.apply_delta(
             initial.unsqueeze(1).expand(-1, mix.loc.shape[1], 7), mix.loc, mix.rot
         )
-        kind = _resting(mean_pose)  # [P, K]
+        kind = _resting(mean_pose, rest)  # [P, K]
         w = mix.weights.double().numpy()
         row["move_prob"] = float(mix.move_logit.sigmoid().mean())
         row["mode_weights"] = {
@@ -171,6 +174,7 @@ def e3_comparison(
         ``topple_gap`` / ``topple_gap_se`` against it (:func:`_gap`).
     """
     gen = torch.Generator().manual_seed(seed)
+    rest = list(ObjectGeometry.load(scene_config.object).poses)
     base = ~heldout.noop & (heldout.initial_resting == 0)
     base &= (heldout.final_pose != heldout.initial_pose).any(-1)
     out: dict[str, dict[str, Any]] = {}
@@ -181,7 +185,7 @@ def e3_comparison(
             out[name] = row
             continue
         row["sim_topple_freq"] = float((d.final_resting > 0).double().mean())
-        row |= _predicted(model, d.initial_pose, d.push, config.samples, gen)
+        row |= _predicted(model, d.initial_pose, d.push, config.samples, gen, rest)
         per_push = row.pop("_topple_per_push")
         if isinstance(model, MixtureDensityNetwork):
             row["nll"] = float(-model.log_prob(d.initial_pose, d.push, d.final_pose).mean())
@@ -210,11 +214,10 @@ def fresh_pushes(
     Raises:
         RuntimeError: if fewer turn up in ``2000`` draws per push asked for.
     """
-    from skillplan.skills.bottle import BottleGeometry
     from skillplan.skills.noop import SweptVolumeCheck
     from skillplan.skills.sampling import sample_push
 
-    g = BottleGeometry.build(scene_config.bottle)
+    g = ObjectGeometry.load(scene_config.object)
     r = scene_config.pusher_radius
     check = SweptVolumeCheck(g, r + scene_config.miss_margin)
     lo, hi = h_tip + config.middle[0], h_tip + config.middle[1]
@@ -268,6 +271,7 @@ def fresh_middle(
     }
     gen = torch.Generator().manual_seed(seed)
     dtype = model.input_mean.dtype
-    row |= _predicted(model, initial.to(dtype), push.to(dtype), config.samples, gen)
+    rest = list(ObjectGeometry.load(scene_config.object).poses)
+    row |= _predicted(model, initial.to(dtype), push.to(dtype), config.samples, gen, rest)
     return row | _gap(row.pop("_topple_per_push"), sim["final_resting"] > 0)
     return row

@@ -35,9 +35,9 @@ from torch import Tensor
 
 from skillplan.distributions import Bingham, PoseGaussianBingham, PoseMixture
 from skillplan.fitting import fit_pose_mixture
-from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.boxes import quat_matrices
 from skillplan.skills.cabinet import CabinetScene
+from skillplan.skills.object_geometry import ObjectGeometry
 
 __all__ = ["SUPPORT_GAP", "BoardCollisionChecker", "GoalSet", "generate_goal", "perturbed_poses"]
 
@@ -85,7 +85,7 @@ class BoardCollisionChecker:
         geometry: the object; its convex hull is the moving body.
     """
 
-    def __init__(self, scene: CabinetScene, geometry: BottleGeometry) -> None:
+    def __init__(self, scene: CabinetScene, geometry: ObjectGeometry) -> None:
         self._boards = trimesh.collision.CollisionManager()
         for box in scene.boards():
             self._boards.add_object(box.name, box.mesh())
@@ -116,7 +116,7 @@ class BoardCollisionChecker:
 
 def perturbed_poses(
     scene: CabinetScene,
-    geometry: BottleGeometry,
+    geometry: ObjectGeometry,
     rng: np.random.Generator,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Steps 1-2: ``samples`` planar perturbations of every stable pose on the compartment floor.
@@ -179,19 +179,19 @@ def _with_tilt_floor(mixture: PoseMixture, tilt_std: float) -> PoseMixture:
 
 
 def generate_goal(
-    scene: CabinetScene, geometry: BottleGeometry | None = None, *, seed: int | None = None
+    scene: CabinetScene, geometry: ObjectGeometry | None = None, *, seed: int | None = None
 ) -> GoalSet:
     """Run the App. E.1 pipeline on the scene's goal compartment.
 
     Args:
         scene: the cabinet and its ``goal_*`` settings.
-        geometry: the object (default: the shipped bottle).
+        geometry: the object (default: the scene's).
         seed: seeds the perturbations (default: ``scene.goal_seed``); same seed, same goal.
 
     Raises:
         ValueError: if no stable pose keeps ``scene.goal_min_samples`` samples.
     """
-    g = geometry or BottleGeometry.build()
+    g = geometry or ObjectGeometry.load(scene.object)
     seed = scene.goal_seed if seed is None else int(seed)
     poses, labels = perturbed_poses(scene, g, np.random.default_rng(seed))
     lifted = poses + np.r_[0.0, 0.0, SUPPORT_GAP, 0.0, 0.0, 0.0, 0.0]

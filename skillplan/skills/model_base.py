@@ -109,12 +109,12 @@ def flatten_batch(initial: Tensor, push: Tensor) -> tuple[Tensor, Tensor, tuple[
 
 def default_planes() -> Tensor:
     """Hull planes ``[F, 4]`` of the default bottle inflated by the default pusher radius."""
-    from skillplan.skills.bottle import BottleGeometry
     from skillplan.skills.contact import hull_planes
+    from skillplan.skills.object_geometry import ObjectGeometry
     from skillplan.skills.scene import SceneConfig
 
     config = SceneConfig()
-    geometry = BottleGeometry.build(config.bottle)
+    geometry = ObjectGeometry.load(config.object)
     return torch.from_numpy(hull_planes(geometry, config.pusher_radius)).float()
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skillplan.skills._poses import quat_to_matrix
-from skillplan.skills.bottle import BottleGeometry
+from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.sampling import PushSample, PushSampling, draw_noop_candidate, object_frame_at
 
 __all__ = ["NoopPush", "SweptVolumeCheck", "sample_noops"]
@@ -33,7 +33,7 @@ class SweptVolumeCheck:
         radius: capsule radius (m): the pusher's radius plus a safety margin.
     """
 
-    def __init__(self, geometry: BottleGeometry, radius: float) -> None:
+    def __init__(self, geometry: ObjectGeometry, radius: float) -> None:
         verts = geometry.hull_vertices
         faces = np.hstack([np.full((len(geometry.hull_faces), 1), 3), geometry.hull_faces])
         self._object = fcl.CollisionObject(fcl.Convex(verts, len(faces), faces.ravel()))
@@ -97,7 +97,7 @@ class NoopPush:
 def sample_noops(
     sample: PushSample,
     count: int,
-    geometry: BottleGeometry,
+    geometry: ObjectGeometry,
     sampling: PushSampling,
     check: SweptVolumeCheck,
     pusher_radius: float,

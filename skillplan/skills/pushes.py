@@ -32,8 +32,8 @@ import roma
 import torch
 from torch import Tensor
 
-from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.contact import hull_planes
+from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.sampling import PushSampling
 
 __all__ = ["THETA_NAMES", "PushGeometry"]
@@ -63,7 +63,7 @@ class PushGeometry:
 
     def __init__(
         self,
-        geometry: BottleGeometry,
+        geometry: ObjectGeometry,
         sampling: PushSampling,
         pusher_radius: float,
         dtype: torch.dtype = torch.float64,

@@ -15,8 +15,9 @@ import numpy as np
 import torch
 
 from skillplan.skills._poses import quat_to_matrix
-from skillplan.skills.bottle import BottleGeometry, BottleSpec
 from skillplan.skills.dataset import load_dataset
+from skillplan.skills.object_geometry import ObjectGeometry
+from skillplan.skills.scene import dataset_scene
 from skillplan.viz import log_arrows, log_box, log_mesh, log_transform, open_recording
 
 __all__ = ["record_pushes"]
@@ -30,7 +31,7 @@ def _world(pose: np.ndarray, local: np.ndarray) -> np.ndarray:
 def record_pushes(path: str | Path, directory: str | Path, count: int = 30) -> Path:
     """Write the first ``count`` pushes of the dataset in ``directory`` to ``path`` (.rrd)."""
     data = load_dataset(directory, dtype=torch.float64)
-    mesh = BottleGeometry.build(BottleSpec(**data.manifest["scene"]["bottle"])).mesh
+    mesh = ObjectGeometry.load(dataset_scene(directory, data.manifest).object).mesh
     region = data.manifest["scene"]["sampling"]
     lo, hi = np.array(region["region_low"]) - 0.3, np.array(region["region_high"]) + 0.3
     with open_recording(path) as rec:

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from skillplan.skills._poses import ee_quaternion, quat_multiply, quat_to_matrix, yaw_quaternion
 from skillplan.skills._poses import to_object_frame as to_object_frame
-from skillplan.skills.bottle import BottleGeometry, classify_poses
+from skillplan.skills.object_geometry import ObjectGeometry, classify_poses
 
 __all__ = [
     "PushSample",
@@ -174,14 +174,14 @@ class _Frame:
     top: float  # height of the highest hull point above the counter
 
     @classmethod
-    def at(cls, geometry: BottleGeometry, pose: NDArray[np.float64]) -> _Frame:
+    def at(cls, geometry: ObjectGeometry, pose: NDArray[np.float64]) -> _Frame:
         rot = quat_to_matrix(pose[3:])
         center = pose[:3] + rot @ geometry.center_mass
         rel = (geometry.hull_vertices - geometry.center_mass) @ rot.T
         return cls(center=center, rel=rel, top=float((center[2] + rel[:, 2]).max()))
 
 
-def _place(geometry: BottleGeometry, resting: int, xy: NDArray, yaw: float) -> NDArray[np.float64]:
+def _place(geometry: ObjectGeometry, resting: int, xy: NDArray, yaw: float) -> NDArray[np.float64]:
     """World pose ``[7]`` of the object resting in pose ``resting`` with its COM above ``xy``."""
     rest = geometry.poses[resting]
     quat = quat_multiply(yaw_quaternion(yaw), rest.quaternion)
@@ -231,7 +231,7 @@ def _draw_push(
     return yaw, height, offset, rng.uniform(*s.clearance), rng.uniform(*s.travel)
 
 
-def principal_yaws(geometry: BottleGeometry, resting: int) -> NDArray[np.float64]:
+def principal_yaws(geometry: ObjectGeometry, resting: int) -> NDArray[np.float64]:
     """World yaws ``[4]`` of the principal horizontal axes (both signs) of the object
     resting in pose ``resting`` at yaw 0: the eigenvectors of its hull's horizontal
     second moments (for the upright bottle the normals of its broad and narrow faces;
@@ -244,7 +244,7 @@ def principal_yaws(geometry: BottleGeometry, resting: int) -> NDArray[np.float64
 
 
 def _draw_pose_and_push(
-    rng: np.random.Generator, geometry: BottleGeometry, s: PushSampling, radius: float
+    rng: np.random.Generator, geometry: ObjectGeometry, s: PushSampling, radius: float
 ) -> tuple[int, NDArray[np.float64], _Frame, tuple[float, float, float, float, float]]:
     """Resting pose index, world pose, its frame and the push parameters of one push.
 
@@ -266,13 +266,13 @@ def _draw_pose_and_push(
     return resting, pose, frame, _draw_push(rng, frame, s, radius)
 
 
-def object_frame_at(geometry: BottleGeometry, pose: NDArray[np.float64]) -> _Frame:
+def object_frame_at(geometry: ObjectGeometry, pose: NDArray[np.float64]) -> _Frame:
     """The object's extent at world ``pose`` ``[7]`` (input to :func:`draw_noop_candidate`)."""
     return _Frame.at(geometry, pose)
 
 
 def push_from_object_frame(
-    geometry: BottleGeometry,
+    geometry: ObjectGeometry,
     initial_pose: NDArray[np.float64],
     start: NDArray[np.float64],
     end: NDArray[np.float64],
@@ -319,7 +319,7 @@ def push_from_object_frame(
 
 
 def randomized_push(
-    geometry: BottleGeometry,
+    geometry: ObjectGeometry,
     sampling: PushSampling,
     initial_pose: NDArray[np.float64],
     start: NDArray[np.float64],
@@ -380,7 +380,7 @@ def randomized_push(
 
 def sample_push(
     seed: int,
-    geometry: BottleGeometry,
+    geometry: ObjectGeometry,
     sampling: PushSampling,
     pusher_radius: float,
     execution: int | None = None,

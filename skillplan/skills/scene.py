@@ -21,7 +21,8 @@ the bottle settles. Pushes whose executed swept pusher misses the bottle's hull
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from types import TracebackType
 from typing import Any
 
@@ -31,12 +32,23 @@ from numpy.typing import NDArray
 from skillplan._validation import check_choice
 from skillplan.skills._poses import quat_to_matrix
 from skillplan.skills._pybullet import pb
-from skillplan.skills.bottle import BottleGeometry, BottleSpec, classify_poses
+from skillplan.skills.bottle import BottleSpec
+from skillplan.skills.dataset import OBJECT_FILE
 from skillplan.skills.noop import SweptVolumeCheck
+from skillplan.skills.object_geometry import ObjectGeometry, classify_poses
+from skillplan.skills.objects import ObjectSpec, load_object
 from skillplan.skills.pushers import Pusher, SpherePusher, push_profile
 from skillplan.skills.sampling import PushSample, PushSampling
 
-__all__ = ["PUSHERS", "PushResult", "PushScene", "SceneConfig", "SimSettings", "push_profile"]
+__all__ = [
+    "PUSHERS",
+    "PushResult",
+    "PushScene",
+    "SceneConfig",
+    "SimSettings",
+    "dataset_scene",
+    "push_profile",
+]
 
 
 PUSHERS = ("ee", "kuka")
@@ -88,7 +100,7 @@ class SceneConfig:
 
     Attributes:
         pusher: ``"ee"`` (kinematic end effector) or ``"kuka"`` (KUKA iiwa by IK).
-        bottle: the bottle's dimensions and mass.
+        object: the pushed object (default: the shipped bottle).
         sampling: the push distribution and domain randomisation.
         sim: simulator settings.
         pusher_radius: radius of the fingertip sphere (m).
@@ -102,7 +114,7 @@ class SceneConfig:
     """
 
     pusher: str = "ee"
-    bottle: BottleSpec = field(default_factory=BottleSpec)
+    object: ObjectSpec = field(default_factory=lambda: load_object("bottle"))
     sampling: PushSampling = field(default_factory=PushSampling)
     sim: SimSettings = field(default_factory=SimSettings)
     pusher_radius: float = 0.01
@@ -117,24 +129,85 @@ class SceneConfig:
         if min(self.rolling_friction, self.spinning_friction, self.miss_margin) < 0:
             raise ValueError("rolling_friction, spinning_friction, miss_margin must be >= 0")
 
+    def identity(self) -> dict[str, Any]:
+        """The config as JSON data, the object by its identity (a dataset manifest's ``scene``).
+
+        The shipped bottle is written as its dimensions under ``bottle``, as before
+        objects were files, so that those datasets keep their fingerprints; any other
+        object as ``object``: :meth:`ObjectGeometry.identity`, its named poses and
+        pose threshold.
+        """
+        data = asdict(self)
+        del data["object"]
+        shipped = load_object("bottle")
+        if self.object.mass is not None and replace(self.object, mass=shipped.mass) == shipped:
+            data["bottle"] = asdict(BottleSpec(mass=self.object.mass))
+        else:
+            data["object"] = _object_identity(self.object)
+        return data
+
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SceneConfig:
-        """Rebuild a config from ``dataclasses.asdict`` output (e.g. a dataset manifest)."""
+    def from_dict(cls, data: dict[str, Any], obj: ObjectSpec | None = None) -> SceneConfig:
+        """Rebuild a config from :meth:`identity` (e.g. a dataset manifest's ``scene``).
+
+        ``obj`` is the object of an ``object`` entry (a dataset keeps a copy of its
+        object, :func:`dataset_scene`); its identity must be the recorded one.
+        """
         try:
             sampling: dict[str, Any] = {
                 k: tuple(v) if isinstance(v, list) else v for k, v in data["sampling"].items()
             }
             rest: dict[str, Any] = {
-                k: v for k, v in data.items() if k not in ("bottle", "sampling", "sim")
+                k: v for k, v in data.items() if k not in ("bottle", "object", "sampling", "sim")
             }
             return cls(
-                bottle=BottleSpec(**data["bottle"]),
+                object=_recorded_object(data, obj),
                 sampling=PushSampling(**sampling),
                 sim=SimSettings(**data["sim"]),
                 **rest,
             )
-        except (KeyError, TypeError) as err:
+        except (KeyError, TypeError, AttributeError) as err:
             raise ValueError(f"scene description is not a SceneConfig: {err}") from err
+
+
+def dataset_scene(root: str | Path, manifest: dict[str, Any]) -> SceneConfig:
+    """The scene a dataset was collected in, its object from the dataset's own copy.
+
+    Raises:
+        ValueError: if the manifest's scene is malformed or the copy is not its object.
+    """
+    scene = manifest["scene"]
+    obj = None if "bottle" in scene else load_object(Path(root) / OBJECT_FILE)
+    return SceneConfig.from_dict(scene, obj)
+
+
+def _object_identity(obj: ObjectSpec) -> dict[str, Any]:
+    """Mesh identity, physical properties and resting-pose settings of ``obj``."""
+    return {
+        **ObjectGeometry.load(obj).identity(),
+        "pose_threshold": obj.pose_threshold,
+        "poses": {name: list(down) for name, down in obj.poses},
+    }
+
+
+def _recorded_object(data: dict[str, Any], obj: ObjectSpec | None) -> ObjectSpec:
+    """The object of a :meth:`SceneConfig.identity`: the bottle's dimensions or ``obj``."""
+    if "bottle" in data:
+        bottle = BottleSpec(**data["bottle"])
+        if replace(bottle, mass=BottleSpec.mass) != BottleSpec():
+            raise ValueError(
+                "the bottle's dimensions differ from the shipped bottle mesh's; write a mesh "
+                "for them with python -m skillplan.skills.bottle_mesh OUT.obj"
+            )
+        return replace(load_object("bottle"), mass=bottle.mass)
+    recorded = data["object"]
+    if obj is None:
+        raise ValueError(f"object {recorded['name']}: its object file is needed to rebuild it")
+    have = _object_identity(obj)
+    differ = sorted(k for k, v in have.items() if k != "name" and recorded.get(k) != v)
+    if differ:
+        raise ValueError(f"object {obj.mesh} is not the recorded object (differs in {differ})")
+    return obj
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,7 +251,7 @@ class PushScene:
         obstacle_friction: float = 0.5,
     ) -> None:
         self.config = config
-        self.geometry = BottleGeometry.build(config.bottle)
+        self.geometry = ObjectGeometry.load(config.object)
         self.swept = SweptVolumeCheck(self.geometry, config.pusher_radius + config.miss_margin)
         sim = config.sim
         c = self._c = pb.connect(pb.DIRECT)
@@ -198,13 +271,13 @@ class PushScene:
             pb.GEOM_MESH, vertices=(g.hull_vertices - g.center_mass).tolist(), physicsClientId=c
         )
         # The base frame is the centre-of-mass frame (vertices are given about it).
-        self.bottle = pb.createMultiBody(config.bottle.mass, hull, physicsClientId=c)
+        self.body = pb.createMultiBody(g.mass, hull, physicsClientId=c)
         pb.changeDynamics(
-            self.bottle,
+            self.body,
             -1,
             localInertiaDiagonal=g.inertia.tolist(),
-            lateralFriction=1.0,
-            restitution=0.0,
+            lateralFriction=config.object.friction,
+            restitution=config.object.restitution,
             rollingFriction=config.rolling_friction,
             spinningFriction=config.spinning_friction,
             linearDamping=0.0,
@@ -254,18 +327,18 @@ class PushScene:
         c = self._c
         pb.restoreState(self._state, physicsClientId=c)
         pb.resetBasePositionAndOrientation(
-            self.bottle, (0.0, 0.0, 10.0), (0, 0, 0, 1), physicsClientId=c
+            self.body, (0.0, 0.0, 10.0), (0, 0, 0, 1), physicsClientId=c
         )
         pb.performCollisionDetection(physicsClientId=c)
         if counter_friction is not None:
             pb.changeDynamics(self.counter, -1, lateralFriction=counter_friction, physicsClientId=c)
         com = pose[:3] + quat_to_matrix(pose[3:]) @ self.geometry.center_mass
-        pb.resetBasePositionAndOrientation(self.bottle, com, pose[3:], physicsClientId=c)
-        pb.resetBaseVelocity(self.bottle, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self.body, com, pose[3:], physicsClientId=c)
+        pb.resetBaseVelocity(self.body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=c)
 
     def object_pose(self) -> NDArray[np.float64]:
         """Current world pose ``[7]`` of the bottle's object frame."""
-        com, quat = pb.getBasePositionAndOrientation(self.bottle, physicsClientId=self._c)
+        com, quat = pb.getBasePositionAndOrientation(self.body, physicsClientId=self._c)
         q = np.asarray(quat, dtype=np.float64)
         return np.concatenate([np.asarray(com) - quat_to_matrix(q) @ self.geometry.center_mass, q])
 
@@ -283,7 +356,7 @@ class PushScene:
         still = 0
         for step in range(1, limit + 1):
             pb.stepSimulation(physicsClientId=self._c)
-            lin, ang = pb.getBaseVelocity(self.bottle, physicsClientId=self._c)
+            lin, ang = pb.getBaseVelocity(self.body, physicsClientId=self._c)
             slow = (
                 lin[0] ** 2 + lin[1] ** 2 + lin[2] ** 2 < sim.settle_linear**2
                 and ang[0] ** 2 + ang[1] ** 2 + ang[2] ** 2 < sim.settle_angular**2

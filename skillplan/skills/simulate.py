@@ -27,7 +27,7 @@ from skillplan.skills._poses import to_object_frame_batch
 from skillplan.skills.dataset import COLUMNS, DatasetError, read_manifest, read_shard
 from skillplan.skills.noop import sample_noops
 from skillplan.skills.sampling import sample_push
-from skillplan.skills.scene import PushScene, SceneConfig
+from skillplan.skills.scene import PushScene, SceneConfig, dataset_scene
 
 __all__ = ["GENERATOR", "Job", "replay", "run_jobs", "simulate_bare", "simulate_pushes"]
 
@@ -190,5 +190,5 @@ def replay(directory: str | Path, push_indices: Iterable[int]) -> dict[str, NDAr
             shards[k] = read_shard(root, entries[k], manifest["fingerprint"])
         cols = shards[k]
         seeds.append(int(cols["seed"][(cols["push_index"] == i) & (cols["variant"] == 0)][0]))
-    with PushScene(SceneConfig.from_dict(ident["scene"])) as scene:
+    with PushScene(dataset_scene(root, manifest)) as scene:
         return simulate_pushes(scene, indices, seeds, ident["noops_per_push"])

@@ -23,11 +23,11 @@ import torch
 from torch import Tensor
 
 from skillplan._paths import MODELS_DIR
-from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.cabinet import CabinetScene, load_scene
 from skillplan.skills.checkpoint import card_path, load_model
 from skillplan.skills.execute import Execution, Replanner, execute_plan
 from skillplan.skills.goals import GoalSet, generate_goal
+from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.scene import SceneConfig
@@ -43,14 +43,14 @@ class SolveResult:
 
     report: dict[str, Any]
     scene: CabinetScene
-    geometry: BottleGeometry
+    geometry: ObjectGeometry
     goal: GoalSet
     plan: SkillPlan
     executions: list[Execution]
     pushes: PushGeometry
 
 
-def check_model_object(checkpoint: Path, geometry: BottleGeometry) -> dict[str, Any]:
+def check_model_object(checkpoint: Path, geometry: ObjectGeometry) -> dict[str, Any]:
     """Read the model card beside ``checkpoint`` and check it was trained on ``geometry``.
 
     Raises:
@@ -65,7 +65,13 @@ def check_model_object(checkpoint: Path, geometry: BottleGeometry) -> dict[str, 
     obj = card.get("object") if isinstance(card, dict) else None
     if not isinstance(obj, dict) or not isinstance(obj.get("mesh_sha256"), str):
         raise ValueError(f"model card {path} does not say which object the model was trained on")
-    if obj["mesh_sha256"] != geometry.digest:
+    same_mesh = obj["mesh_sha256"] == geometry.digest
+    if same_mesh and obj.get("scale", 1.0) != geometry.spec.scale:
+        raise ValueError(
+            f"model card {path} is for object {obj.get('name')} at scale {obj.get('scale', 1.0)}, "
+            f"the scene's is at scale {geometry.spec.scale}: use a model trained at that scale"
+        )
+    if not same_mesh:
         commands = card.get("commands")
         retrain = commands.get("train") if isinstance(commands, dict) else None
         raise ValueError(
@@ -108,7 +114,7 @@ class Setup:
     """A scene, its goal and a push model, ready to plan (:func:`prepare`)."""
 
     scene: CabinetScene
-    geometry: BottleGeometry
+    geometry: ObjectGeometry
     model: Any
     card: dict[str, Any]
     model_path: Path
@@ -149,12 +155,12 @@ def prepare(scene: str | Path, model_path: str | Path = DEFAULT_MODEL) -> Setup:
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model.
     """
-    geometry = BottleGeometry.build()
-    cabinet = load_scene(scene, geometry)
+    cabinet = load_scene(scene)
+    geometry = ObjectGeometry.load(cabinet.object)
     model_path = Path(model_path)
     card = check_model_object(model_path, geometry)
     model = load_model(model_path, kind="mdn")
-    push_config = SceneConfig()
+    push_config = SceneConfig(object=cabinet.object)
     pushes = PushGeometry(geometry, push_config.sampling, push_config.pusher_radius)
     return Setup(
         scene=cabinet,

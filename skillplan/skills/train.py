@@ -168,26 +168,24 @@ def _batched_loss(
     return total / float(weight.sum())
 
 
-def _object(manifest: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
+def _object(root: Path, manifest: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
     """Hull planes ``[F, 4]`` (inflated by the pusher radius) and card entry of the data's object.
 
     Raises:
-        DatasetError: if the dataset's mesh is not the shipped mesh file.
+        DatasetError: if the dataset's object cannot be rebuilt (its copy differs from
+            the recorded identity, or a legacy bottle dataset with other dimensions).
     """
-    from skillplan.skills.bottle import BottleGeometry, BottleSpec
     from skillplan.skills.contact import hull_planes
+    from skillplan.skills.object_geometry import ObjectGeometry
+    from skillplan.skills.scene import dataset_scene
 
-    scene = manifest["scene"]
-    spec = BottleSpec(**scene["bottle"])
-    geometry = BottleGeometry.build(spec)
-    if geometry.digest != manifest["bottle_mesh_sha256"]:
-        raise DatasetError(
-            f"the dataset's bottle mesh {manifest['bottle_mesh_sha256'][:12]}... is not "
-            f"{geometry.mesh_path} ({geometry.digest[:12]}...): recollect it with the "
-            "shipped mesh"
-        )
-    planes = torch.from_numpy(hull_planes(geometry, scene["pusher_radius"])).float()
-    return planes, {"name": "bottle", "spec": asdict(spec), "mesh_sha256": geometry.digest}
+    try:
+        scene = dataset_scene(root, manifest)
+    except ValueError as err:
+        raise DatasetError(f"{root}: {err}") from err
+    geometry = ObjectGeometry.load(scene.object)
+    planes = torch.from_numpy(hull_planes(geometry, scene.pusher_radius)).float()
+    return planes, geometry.identity()
 
 
 def train(
@@ -219,7 +217,7 @@ def train(
     t0 = time.perf_counter()
     train_all = load_dataset(data_dir, "train")
     heldout = load_dataset(data_dir, "val")
-    planes, obj = _object(train_all.manifest)
+    planes, obj = _object(Path(data_dir), train_all.manifest)
     gen = torch.Generator().manual_seed(seed)
     monitor_rows = _monitor_mask(train_all, config.monitor_fraction, gen)
     fit, monitor = train_all.subset(~monitor_rows), train_all.subset(monitor_rows)
@@ -267,7 +265,11 @@ def train(
     train_time = time.perf_counter() - t0
     model.load_state_dict(best_state)
     model.to("cpu").eval()
-    h_tip = tipping_height(train_all, config.onset_quantile)
+    h_tip: float | None
+    try:
+        h_tip = tipping_height(train_all, config.onset_quantile)
+    except ValueError:  # no push toppled the object: the E.3 classes do not exist
+        h_tip = None
     nominal = heldout.subset(~heldout.noop)
     metrics: dict[str, Any] = {
         "val_loss": _batched_loss(model, heldout),
@@ -282,12 +284,17 @@ def train(
         )
     else:
         metrics["val_nll"] = None
-    from skillplan.skills.scene import SceneConfig
+    from skillplan.skills.scene import dataset_scene
 
     manifest = train_all.manifest
-    scene = SceneConfig.from_dict(manifest["scene"])
-    e3 = e3_comparison(model, heldout, h_tip, config, scene, seed=seed)
-    fresh = fresh_middle(model, h_tip, config, scene, seed=seed)
+    scene = dataset_scene(data_dir, manifest)
+    if h_tip is None:  # e.g. a flat object that no push toppled: no classes to compare
+        skipped = {"skipped": "no training push toppled the object from its first resting pose"}
+        e3: dict[str, Any] = {"middle": skipped}
+        fresh: dict[str, Any] = skipped
+    else:
+        e3 = e3_comparison(model, heldout, h_tip, config, scene, seed=seed)
+        fresh = fresh_middle(model, h_tip, config, scene, seed=seed)
     report = {
         "format": CHECKPOINT_FORMAT,
         "model": spec.kind,

@@ -19,8 +19,8 @@ from scipy.spatial.transform import Rotation
 
 from skillplan._paths import SCENES_DIR
 from skillplan.skills import cabinet
-from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.cabinet import CabinetScene, list_scenes, load_scene
+from skillplan.skills.object_geometry import ObjectGeometry
 
 SHIPPED = ("cabinet-tall", "cabinet-dense", "cabinet-offset", "cabinet-wide")
 
@@ -38,11 +38,11 @@ BASE = tomllib.loads(_documented())
 
 
 @pytest.fixture(scope="module")
-def geometry() -> BottleGeometry:
-    return BottleGeometry.build()
+def geometry() -> ObjectGeometry:
+    return ObjectGeometry.load()
 
 
-def world_hull(geometry: BottleGeometry, pose: np.ndarray) -> np.ndarray:
+def world_hull(geometry: ObjectGeometry, pose: np.ndarray) -> np.ndarray:
     """Hull vertices ``[V, 3]`` at ``pose`` by SciPy (not the module's quaternion code)."""
     return Rotation.from_quat(pose[3:]).apply(geometry.hull_vertices) + pose[:3]
 
@@ -201,7 +201,10 @@ BAD = [
     (_set("cabinet", "width", "wide"), r"\[cabinet\] width must be a number"),
     (_set("goal", "samples", 10.5), r"\[goal\] samples must be an integer"),
     (_set("cabinet", "shelves", ["a"]), r"\[cabinet\] shelves must be a list of numbers"),
-    (_set("object", "resting", "sideways"), "resting must be one of upright, front, back"),
+    (
+        _set("object", "resting", "sideways"),
+        "has no resting pose 'sideways'; it has \\['upright', 'front', 'back'\\]",
+    ),
     (_set("object", "position", [0.6]), "must hold 2 numbers"),
     (_set("cabinet", "depth", 0.0), "depth must be positive"),
     (_set("cabinet", "board", -0.01), "board must be positive"),
@@ -215,7 +218,12 @@ BAD = [
     (_set("cabinet", "shelves", [0.61]), "overlaps the top board"),
     (_set("goal", "compartment", 2), "goal compartment 2 is out of range"),
     (_set("goal", "compartment", -1), "goal compartment -1 is out of range"),
-    (_set("cabinet", "shelves", [0.04]), "lower than the object's lowest resting height"),
+    (_set("cabinet", "shelves", [0.04]), "fits goal compartment 0 .* in no resting pose"),
+    (_set("cabinet", "width", 0.045), "fits goal compartment 0 .* in no resting pose"),
+    (_set("object", "down", [0.0, 1.0]), r"\[object\] down must hold 3 numbers"),
+    (_set("object", "down", [0.0, 0.0, -1.0]), "needs one of resting .* or down"),
+    (_set("object", "mesh", "mug"), "unknown object 'mug'; shipped objects: bottle"),
+    (_set("object", "mesh", "mug.obj"), "object file .*mug.obj does not exist"),
     (_set("cabinet", "opening_x", 0.68), "overlaps the object's initial pose"),
 ]
 

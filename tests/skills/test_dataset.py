@@ -175,9 +175,9 @@ def test_rerun_recording_of_pushes(dataset: Path, tmp_path: Path):
 def test_noop_rows_never_touch_the_bottle_in_pybullet(dataset: Path):
     from skillplan.skills._poses import quat_to_matrix
     from skillplan.skills._pybullet import pb
-    from skillplan.skills.bottle import BottleGeometry
+    from skillplan.skills.object_geometry import ObjectGeometry
 
-    g = BottleGeometry.build()
+    g = ObjectGeometry.load()
     rows = raw_rows(dataset)
     c = pb.connect(pb.DIRECT)
     hull = pb.createCollisionShape(

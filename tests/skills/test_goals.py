@@ -15,7 +15,6 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from skillplan.skills.bottle import BottleGeometry, classify_poses
 from skillplan.skills.cabinet import Box, CabinetScene, load_scene
 from skillplan.skills.goals import (
     SUPPORT_GAP,
@@ -23,13 +22,14 @@ from skillplan.skills.goals import (
     GoalSet,
     generate_goal,
 )
+from skillplan.skills.object_geometry import ObjectGeometry, classify_poses
 
 SAMPLES = 400  # per stable pose (the shipped scenes use 3000)
 
 
 @pytest.fixture(scope="module")
-def geometry() -> BottleGeometry:
-    return BottleGeometry.build()
+def geometry() -> ObjectGeometry:
+    return ObjectGeometry.load()
 
 
 def reduced(name: str, **changes) -> CabinetScene:
@@ -48,13 +48,13 @@ def dense(geometry) -> tuple[CabinetScene, GoalSet]:
     return scene, generate_goal(scene, geometry)
 
 
-def world_hull(geometry: BottleGeometry, poses: np.ndarray) -> np.ndarray:
+def world_hull(geometry: ObjectGeometry, poses: np.ndarray) -> np.ndarray:
     """Hull vertices ``[N, V, 3]`` by SciPy rotations."""
     rot = Rotation.from_quat(poses[:, 3:]).as_matrix()
     return np.einsum("nij,vj->nvi", rot, geometry.hull_vertices) + poses[:, None, :3]
 
 
-def _axes(geometry: BottleGeometry) -> tuple[np.ndarray, np.ndarray]:
+def _axes(geometry: ObjectGeometry) -> tuple[np.ndarray, np.ndarray]:
     """Unique face-normal and edge directions of the hull (object frame)."""
     faces, v = geometry.hull_faces, geometry.hull_vertices
     normals = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
@@ -69,7 +69,7 @@ def _axes(geometry: BottleGeometry) -> tuple[np.ndarray, np.ndarray]:
     return out[0], out[1]
 
 
-def sat_separation(geometry: BottleGeometry, poses: np.ndarray, box: Box) -> np.ndarray:
+def sat_separation(geometry: ObjectGeometry, poses: np.ndarray, box: Box) -> np.ndarray:
     """A separating-axis gap ``[N]`` between the posed hull and ``box``.
 
     Axes: the box's face normals, the hull's face normals and the cross products of

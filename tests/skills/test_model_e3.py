@@ -7,15 +7,15 @@ import pytest
 import torch
 
 from skillplan.skills import se3
-from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.e3 import fresh_middle, fresh_pushes
 from skillplan.skills.models import ModelSpec, build_model
 from skillplan.skills.noop import SweptVolumeCheck
+from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.sampling import PushSampling, push_seed, sample_push
 from skillplan.skills.scene import SceneConfig
 from skillplan.skills.train import TrainConfig
 
-GEOMETRY = BottleGeometry.build()
+GEOMETRY = ObjectGeometry.load()
 H_TIP = 0.055
 CONFIG = TrainConfig(samples=50, sim_repeats=2, fresh_pushes=3)
 

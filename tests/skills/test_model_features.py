@@ -8,14 +8,14 @@ import roma
 import torch
 
 from skillplan.skills import se3
-from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.contact import hull_planes, segment_clearance
 from skillplan.skills.features import FEATURE_NAMES, NUM_FEATURES
 from skillplan.skills.models import ModelSpec, build_model
 from skillplan.skills.noop import SweptVolumeCheck
+from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.sampling import PushSampling, push_seed, sample_push
 
-GEOMETRY = BottleGeometry.build()
+GEOMETRY = ObjectGeometry.load()
 
 
 def exact_clearance(planes: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

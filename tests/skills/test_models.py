@@ -297,10 +297,9 @@ def test_spec_validation():
 
 
 def test_shipped_model_loads_and_matches_its_card():
-    from dataclasses import asdict
 
-    from skillplan.skills.bottle import BottleGeometry
     from skillplan.skills.contact import hull_planes
+    from skillplan.skills.object_geometry import ObjectGeometry
     from skillplan.skills.scene import SceneConfig
 
     path = DATA / "models" / "push-mdn3.safetensors"
@@ -314,12 +313,11 @@ def test_shipped_model_loads_and_matches_its_card():
     assert card["commands"]["collect"].startswith("skillplan collect ")
     # made for the shipped bottle, with its hull in the clearance feature
     scene = SceneConfig()
-    geometry = BottleGeometry.build(scene.bottle)
-    assert card["object"] == {
-        "name": "bottle",
-        "spec": asdict(scene.bottle),
-        "mesh_sha256": geometry.digest,
-    }
+    geometry = ObjectGeometry.load(scene.object)
+    # (the card predates object files: its object is the bottle's dimensions)
+    assert card["object"]["name"] == "bottle"
+    assert card["object"]["mesh_sha256"] == geometry.digest
+    assert card["object"]["spec"]["mass"] == geometry.mass
     planes = torch.from_numpy(hull_planes(geometry, scene.pusher_radius)).float()
     assert torch.equal(model.hull_planes, planes) and model.mirror
     # the card's App. E.3 Must-show: both outcomes of middle pushes, the simulator's rate

@@ -36,8 +36,8 @@ def test_shipped_model_card_names_the_shipped_mesh_without_manifold3d():
     code = f"""
 import json, sys
 sys.modules["manifold3d"] = None  # any import of it now raises ImportError
-from skillplan.skills.bottle import BottleGeometry
-g = BottleGeometry.build()
+from skillplan.skills.object_geometry import ObjectGeometry
+g = ObjectGeometry.load()
 card = json.loads(open({str(MODELS_DIR / "push-mdn3.json")!r}).read())
 print(json.dumps({{"card": card["object"]["mesh_sha256"], "mesh": g.digest,
                   "generator": "skillplan.skills.bottle_mesh" in sys.modules}}))

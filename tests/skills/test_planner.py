@@ -7,8 +7,8 @@ import pytest
 import torch
 from scipy.spatial import Delaunay
 
-from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.checkpoint import load_model
+from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner, _shortest_good_enough
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.sampling import PushSampling, _place
@@ -19,8 +19,8 @@ NO_BOXES = (torch.zeros(0, 3, dtype=torch.float64), torch.zeros(0, 3, dtype=torc
 
 
 @pytest.fixture(scope="module")
-def geometry() -> BottleGeometry:
-    return BottleGeometry.build()
+def geometry() -> ObjectGeometry:
+    return ObjectGeometry.load()
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,7 @@ def pushes(geometry) -> PushGeometry:
     return PushGeometry(geometry, PushSampling(), 0.01)
 
 
-def mean_pose(geometry: BottleGeometry) -> torch.Tensor:
+def mean_pose(geometry: ObjectGeometry) -> torch.Tensor:
     return torch.from_numpy(_place(geometry, 0, np.array([0.66, 0.0]), np.pi / 2))
 
 

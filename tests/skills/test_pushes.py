@@ -8,13 +8,13 @@ import torch
 from scipy.spatial import ConvexHull
 
 from skillplan.skills._poses import ee_quaternion, to_object_frame
-from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.costs import (
     box_penetration,
     box_signed_distance,
     object_penetration,
     path_penetration,
 )
+from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.sampling import PushSampling, _Frame, _place, _segment
 
@@ -22,8 +22,8 @@ RADIUS = 0.01
 
 
 @pytest.fixture(scope="module")
-def geometry() -> BottleGeometry:
-    return BottleGeometry.build()
+def geometry() -> ObjectGeometry:
+    return ObjectGeometry.load()
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +31,7 @@ def pushes(geometry) -> PushGeometry:
     return PushGeometry(geometry, PushSampling(), RADIUS)
 
 
-def random_poses(geometry: BottleGeometry, n: int, rng: np.random.Generator) -> np.ndarray:
+def random_poses(geometry: ObjectGeometry, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack(
         [
             _place(

@@ -12,14 +12,9 @@ import trimesh
 
 from skillplan.skills._poses import ee_quaternion, quat_to_matrix
 from skillplan.skills._pybullet import pb
-from skillplan.skills.bottle import (
-    POSE_NAMES,
-    BottleGeometry,
-    BottleSpec,
-    classify_poses,
-    resting_poses,
-)
+from skillplan.skills.bottle import BottleSpec
 from skillplan.skills.collect import CollectSpec, fingerprint
+from skillplan.skills.object_geometry import ObjectGeometry, classify_poses
 from skillplan.skills.sampling import (
     PushSampling,
     principal_yaws,
@@ -59,7 +54,7 @@ def broadside_push(geometry, height, mu, *, lateral=0.0, axis="y"):
 
 
 def test_bottle_mesh_is_watertight_and_sized():
-    mesh = BottleGeometry.build().mesh
+    mesh = ObjectGeometry.load().mesh
     assert mesh.is_watertight and mesh.body_count == 1
     np.testing.assert_allclose(mesh.extents, [0.08, 0.05, 0.25], atol=1e-9)
 
@@ -69,7 +64,7 @@ def test_the_generator_makes_the_shipped_bottle_up_to_triangulation():
     pytest.importorskip("manifold3d")
     from skillplan.skills.bottle_mesh import make_bottle_mesh
 
-    fresh, shipped = make_bottle_mesh(), BottleGeometry.build().mesh
+    fresh, shipped = make_bottle_mesh(), ObjectGeometry.load().mesh
     assert fresh.is_watertight and fresh.body_count == 1
     assert fresh.volume == pytest.approx(shipped.volume, rel=1e-9)
     assert fresh.area == pytest.approx(shipped.area, rel=1e-9)
@@ -77,24 +72,24 @@ def test_the_generator_makes_the_shipped_bottle_up_to_triangulation():
     np.testing.assert_array_equal(fresh.vertices, make_bottle_mesh().vertices)
 
 
-def test_three_stable_poses_by_geometry_agree_with_trimesh():
-    mesh = BottleGeometry.build().mesh
-    poses = resting_poses(mesh, count=10)
-    assert [p.name for p in poses] == list(POSE_NAMES)  # no other hull facet is stable
-    np.testing.assert_allclose(poses[0].normal, [0, 0, -1], atol=1e-9)
-    np.testing.assert_allclose(poses[1].normal, [0, 1, 0], atol=1e-9)
-    np.testing.assert_allclose(poses[2].normal, [0, -1, 0], atol=1e-9)
-    assert poses[0].height == pytest.approx(0.0, abs=1e-9)
-    assert poses[1].height == pytest.approx(0.025, abs=1e-9)
-    # trimesh's drop-probability analysis finds the same three supports; it ranks
-    # upright last, which is why the poses are selected by geometry instead.
-    transforms, probs = trimesh.poses.compute_stable_poses(mesh)
+def test_the_bottle_names_its_three_stable_poses():
+    """The shipped TOML's names pick trimesh's three stable poses; their geometry is exact."""
+    g = ObjectGeometry.load()
+    assert [p.name for p in g.poses] == ["upright", "front", "back"]
+    np.testing.assert_allclose(g.poses[0].normal, [0, 0, -1], atol=1e-9)
+    np.testing.assert_allclose(g.poses[1].normal, [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(g.poses[2].normal, [0, -1, 0], atol=1e-9)
+    assert g.poses[0].height == pytest.approx(0.0, abs=1e-9)
+    assert g.poses[1].height == pytest.approx(0.025, abs=1e-9)
+    # trimesh's drop-probability analysis finds exactly these three supports (upright
+    # least likely: without the names the order would be back, front, upright)
+    transforms, probs = trimesh.poses.compute_stable_poses(g.mesh)
     normals = np.array([t[:3, :3].T @ [0.0, 0.0, -1.0] for t in transforms])
     assert len(normals) == 3
-    for p in poses:
+    for p in g.poses:
         assert np.abs(normals @ p.normal).max() > 1 - 1e-6
-    upright = int(np.argmax(normals @ [0.0, 0.0, -1.0]))
-    assert probs[upright] == probs.min()
+    assert g.poses[0].probability == pytest.approx(probs.min())
+    assert sum(p.probability for p in g.poses) == pytest.approx(1.0)
 
 
 def test_each_resting_pose_stays_put_in_pybullet(scene):
@@ -237,13 +232,13 @@ def _face_alignment(sample, geometry):
 
 
 def test_principal_axes_of_the_upright_bottle_are_its_faces():
-    g = BottleGeometry.build()
+    g = ObjectGeometry.load()
     yaws = principal_yaws(g, 0)  # mirror symmetric in y: the axes are x and y exactly
     assert np.allclose(np.sin(2 * yaws), 0.0, atol=1e-9)
 
 
 def test_focused_pushes_aim_at_the_middle_of_a_face():
-    g = BottleGeometry.build()
+    g = ObjectGeometry.load()
     focused = PushSampling(focus=1.0, focus_angle_deg=10.0, focus_offset=0.3)
     aligned = [
         _face_alignment(sample_push(push_seed(3, i), g, focused, 0.01), g) for i in range(300)
@@ -311,7 +306,7 @@ def test_bad_scene_input_raises():
 
 
 def test_geometry_is_cached_and_consistent():
-    g = BottleGeometry.build()
-    assert g is BottleGeometry.build(BottleSpec())
+    g = ObjectGeometry.load()
+    assert g is ObjectGeometry.load("bottle")
     assert g.inertia.shape == (3,) and np.all(g.inertia > 0)
     assert g.center_mass[2] == pytest.approx(0.1, abs=0.01)
