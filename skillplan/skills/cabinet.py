@@ -45,7 +45,6 @@ those of the object frame (origin at the bottle's bottom centre), quaternion xyz
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,6 +54,7 @@ import trimesh
 from numpy.typing import ArrayLike, NDArray
 
 from skillplan._paths import SCENES_DIR, resolve_shipped
+from skillplan._schema import Field, parse_table, read_toml
 from skillplan.skills.bottle import POSE_NAMES, BottleGeometry
 from skillplan.skills.boxes import Box, hull_points, quat_matrices
 from skillplan.skills.sampling import _place
@@ -230,7 +230,7 @@ class CabinetScene:
 
         The goal compartment must be taller than the object in its lowest resting
         pose, and the object's initial hull (its bounding box) must stay clear of
-        the cabinet's bounding box.
+        the cabinet's bounding box, in front of its open front.
         """
         tops = []
         for p in geometry.poses:
@@ -244,7 +244,7 @@ class CabinetScene:
                 f"goal compartment {self.goal_compartment} is {clear:g} m high, lower than the "
                 f"object's lowest resting height {min(tops):g} m: no pose can fit"
             )
-        pts = hull_points(self.initial_pose(geometry), geometry)
+        pts = hull_points(self.initial_pose(geometry), geometry)  # [V, 3]
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         cab = self.outer
         if bool(np.all(hi > cab.lower) and np.all(lo < cab.upper)):
@@ -253,78 +253,68 @@ class CabinetScene:
                 f"overlaps the object's initial pose (x in [{lo[0]:.3f}, {hi[0]:.3f}], "
                 f"y in [{lo[1]:.3f}, {hi[1]:.3f}])"
             )
+        if hi[0] >= self.opening_x:
+            raise ValueError(
+                f"the object starts beside or behind the cabinet (its x reaches {hi[0]:.3f} m, "
+                f"the open front is at opening_x = {self.opening_x:g} m): pushes go in through "
+                "the front, so it must start in front of it"
+            )
 
 
 # -- TOML -------------------------------------------------------------------------------
 
-_SCHEMA: dict[str, dict[str, tuple[type, bool]]] = {
-    "": {"name": (str, True), "description": (str, True)},
+ROOM = 10.0
+"""Largest plausible coordinate or size (m): a counter-top scene within reach of one
+robot arm; anything larger is a typo (a cabinet 1e6 m deep, an object at x = 1e9)."""
+
+MAX_GOAL_SAMPLES = 100_000
+"""Goal samples per stable pose: each is tested for containment with all of its hull
+vertices (``[samples, V, 3]`` float64 per pose) and fitted; the shipped scenes use 3000."""
+
+_LENGTH = Field(float, high=ROOM)  # positivity: CabinetScene
+_COORD = Field(float, low=-ROOM, high=ROOM)
+_SCHEMA: dict[str, dict[str, Field]] = {
+    "": {"name": Field(str), "description": Field(str)},
     "object": {
-        "resting": (str, True),
-        "position": (list, True),
-        "yaw_deg": (float, True),
-        "position_std": (float, True),
-        "yaw_std_deg": (float, True),
+        "resting": Field(str),
+        "position": Field(list, low=-ROOM, high=ROOM, length=2),
+        "yaw_deg": Field(float, low=-360.0, high=360.0),
+        "position_std": Field(float, high=1.0),
+        "yaw_std_deg": Field(float, high=180.0),
     },
     "cabinet": {
-        "opening_x": (float, True),
-        "center_y": (float, True),
-        "width": (float, True),
-        "depth": (float, True),
-        "height": (float, True),
-        "board": (float, True),
-        "shelves": (list, True),
+        "opening_x": _COORD,
+        "center_y": _COORD,
+        "width": _LENGTH,
+        "depth": _LENGTH,
+        "height": _LENGTH,
+        "board": Field(float, high=0.5),
+        "shelves": Field(list, low=-ROOM, high=ROOM),
     },
     "goal": {
-        "compartment": (int, True),
-        "samples": (int, True),
-        "position_std": (list, True),
-        "yaw_deg": (float, False),
-        "yaw_std_deg": (float, True),
-        "seed": (int, True),
-        "min_samples": (int, False),
-        "height_std": (float, False),
-        "tilt_std_deg": (float, False),
+        "compartment": Field(int),
+        "samples": Field(int, high=MAX_GOAL_SAMPLES),
+        "position_std": Field(list, high=ROOM, length=2),
+        "yaw_deg": Field(float, required=False, low=-360.0, high=360.0),
+        "yaw_std_deg": Field(float, high=180.0),
+        "seed": Field(int, low=0, high=2**63 - 1),
+        "min_samples": Field(int, required=False, high=MAX_GOAL_SAMPLES),
+        "height_std": Field(float, required=False, high=1.0),
+        "tilt_std_deg": Field(float, required=False, high=90.0),
     },
 }
 
 
-def _typed(where: str, value: Any, kind: type) -> Any:
-    """``value`` checked against ``kind`` (an int is a float; a list holds floats)."""
-    ok_float = isinstance(value, int | float) and not isinstance(value, bool)
-    if kind is float and ok_float:
-        return float(value)
-    if kind is int and isinstance(value, int) and not isinstance(value, bool):
-        return value
-    if kind is str and isinstance(value, str):
-        return value
-    if kind is list and isinstance(value, list):
-        if all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
-            return [float(v) for v in value]
-        raise ValueError(f"{where} must be a list of numbers, got {value!r}")
-    expected = {float: "a number", int: "an integer", str: "a string", list: "a list"}[kind]
-    raise ValueError(f"{where} must be {expected}, got {type(value).__name__} {value!r}")
-
-
 def _parse(data: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Check tables, keys and types against the schema; returns ``{table: {key: value}}``."""
+    """Check tables, keys, types and ranges against the schema; ``{table: {key: value}}``."""
     tables = {k for k in _SCHEMA if k}
     top = {k: v for k, v in data.items() if k not in tables}
     out: dict[str, dict[str, Any]] = {}
     for table, schema in _SCHEMA.items():
         section = top if table == "" else data.get(table)
-        label = f"[{table}] " if table else ""
         if section is None:
             raise ValueError(f"missing table [{table}]")
-        if not isinstance(section, dict):
-            raise ValueError(f"{table} must be a table")
-        unknown = sorted(set(section) - set(schema))
-        if unknown:
-            raise ValueError(f"unknown {label}keys {unknown}")
-        missing = sorted(k for k, (_, required) in schema.items() if required and k not in section)
-        if missing:
-            raise ValueError(f"missing {label}keys {missing}")
-        out[table] = {k: _typed(f"{label}{k}", v, schema[k][0]) for k, v in section.items()}
+        out[table] = parse_table(f"[{table}]" if table else "", section, schema)
     return out
 
 
@@ -336,8 +326,6 @@ def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> Cabinet
         raise ValueError(
             f"[object] resting must be one of {', '.join(POSE_NAMES)}, got {obj['resting']!r}"
         )
-    if len(obj["position"]) != 2 or len(goal["position_std"]) != 2:
-        raise ValueError("[object] position and [goal] position_std must hold 2 numbers (x, y)")
     extra = {}
     if "min_samples" in goal:
         extra["goal_min_samples"] = goal["min_samples"]
@@ -389,10 +377,7 @@ def load_scene(name_or_path: str | Path, geometry: BottleGeometry | None = None)
             overlapping the object's initial pose).
     """
     path = resolve_shipped(name_or_path, SCENES_DIR, "scene", "--scene")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ValueError(f"scene {path}: not valid TOML: {err}") from err
+    data = read_toml(path, "scene")
     try:
         scene = scene_from_dict(data, source=path)
         scene.check_object(geometry or BottleGeometry.build())
