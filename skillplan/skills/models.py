@@ -38,6 +38,7 @@ from skillplan._validation import check_event_vector
 from skillplan.skills import se3
 from skillplan.skills.model_base import (
     IDENTITY_6D,
+    MDN_PER_COMPONENT,
     MODEL_KINDS,
     ModelSpec,
     SkillEffectModel,
@@ -108,12 +109,10 @@ class MixtureDensityNetwork(SkillEffectModel):
     Its ``sample`` is the step that Monte Carlo chaining takes (:mod:`skillplan.chaining`).
     """
 
-    _PER_COMPONENT = 1 + 3 + 6 + 21
-
     def __init__(self, spec: ModelSpec, planes: Tensor | None = None) -> None:
         if spec.kind != "mdn":
             raise ValueError(f"MixtureDensityNetwork needs kind 'mdn', got {spec.kind!r}")
-        super().__init__(spec, spec.components * self._PER_COMPONENT + 1, planes)
+        super().__init__(spec, spec.out_features, planes)
         rows, cols = torch.tril_indices(6, 6, -1)
         self._rows, self._cols = rows, cols
 
@@ -180,7 +179,7 @@ class MixtureDensityNetwork(SkillEffectModel):
             centers_dr.append(dr[i])
         last = self.net[-1]
         assert isinstance(last, nn.Linear)
-        bias = last.bias[:-1].view(self.spec.components, self._PER_COMPONENT)
+        bias = last.bias[:-1].view(self.spec.components, MDN_PER_COMPONENT)
         identity = torch.tensor(IDENTITY_6D, dtype=bias.dtype, device=bias.device)
         for k, (t, r) in enumerate(zip(centers_dp, centers_dr, strict=True)):
             bias[k, 1:4] = (t / self.delta_scale).to(bias.dtype)
@@ -256,7 +255,7 @@ class PointRegressor(SkillEffectModel):
     def __init__(self, spec: ModelSpec, planes: Tensor | None = None) -> None:
         if spec.kind != "regressor":
             raise ValueError(f"PointRegressor needs kind 'regressor', got {spec.kind!r}")
-        super().__init__(spec, 9, planes)
+        super().__init__(spec, spec.out_features, planes)
 
     def forward(self, initial: Tensor, push: Tensor) -> tuple[Tensor, Tensor]:
         """Predicted ``(dp [N, 3], dR [N, 3, 3])`` for ``[N, 7]``, ``[N, 14]``."""

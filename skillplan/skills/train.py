@@ -21,7 +21,6 @@ from __future__ import annotations
 import copy
 import math
 import time
-import tomllib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import torch
 from tqdm.auto import tqdm
 
 from skillplan._paths import TRAINING_DIR, resolve_shipped
+from skillplan._schema import Field, check_number, parse_table, read_toml
 from skillplan._validation import check_nonnegative_int, check_positive_int
 from skillplan.skills.checkpoint import CHECKPOINT_FORMAT
 from skillplan.skills.dataset import DatasetError, PushDataset, load_dataset, manifest_digest
@@ -87,6 +87,12 @@ class TrainConfig:
     high_from: float = 0.05
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            for v in value if isinstance(value, tuple) else (value,):
+                if isinstance(v, bool) or not isinstance(v, int | float):
+                    raise ValueError(f"{f.name} must be a number, got {type(v).__name__} {v!r}")
+                check_number(f.name, v, None, None)
         if self.lr_patience < 0:
             raise ValueError(f"lr_patience must be >= 0, got {self.lr_patience}")
         for name in ("epochs", "batch_size", "patience", "samples"):
@@ -103,7 +109,18 @@ class TrainConfig:
             raise ValueError("onset_quantile must lie in (0, 1) and middle be a range")
 
 
-_MODEL_KEYS = ("hidden", "min_translation_std", "min_rotation_std")
+_MODEL_SCHEMA = {
+    "hidden": Field(list, required=False),
+    "min_translation_std": Field(float, required=False),
+    "min_rotation_std": Field(float, required=False),
+}
+_TABLES = {name: Field(dict, required=False) for name in ("model", "training", "evaluation")}
+
+
+def _options_schema() -> dict[str, Field]:
+    """``[training]`` and ``[evaluation]`` keys: the TrainConfig fields, typed by their defaults."""
+    kinds = {int: Field(int, False), float: Field(float, False), tuple: Field(list, False)}
+    return {f.name: kinds[type(f.default)] for f in fields(TrainConfig)}
 
 
 def load_config(path: str | Path | None) -> tuple[dict[str, Any], TrainConfig]:
@@ -115,31 +132,34 @@ def load_config(path: str | Path | None) -> tuple[dict[str, Any], TrainConfig]:
         ``(model options for ModelSpec, TrainConfig)``; defaults when ``path`` is None.
 
     Raises:
-        ValueError: for a missing or malformed file, or an unknown table or key (named).
+        ValueError: naming the file and the key: a missing or malformed file, an unknown
+            table or key, a value of the wrong type, non-finite or out of range.
     """
     if path is None:
         return {}, TrainConfig()
     path = resolve_shipped(path, TRAINING_DIR, "training config", "--config")
     try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ValueError(f"training config {path} is not valid TOML: {err}") from err
-    unknown = sorted(set(data) - {"model", "training", "evaluation"})
-    if unknown:
-        raise ValueError(f"training config {path}: unknown tables {unknown}")
-    model = dict(data.get("model", {}))
-    bad = sorted(set(model) - set(_MODEL_KEYS))
-    if bad:
-        raise ValueError(f"training config {path}: unknown [model] keys {bad}")
-    if "hidden" in model:
-        model["hidden"] = tuple(model["hidden"])
-    options = {**data.get("training", {}), **data.get("evaluation", {})}
-    bad = sorted(set(options) - {f.name for f in fields(TrainConfig)})
-    if bad:
-        raise ValueError(f"training config {path}: unknown keys {bad}")
-    if "middle" in options:
-        options["middle"] = tuple(options["middle"])
-    return model, TrainConfig(**options)
+        data = read_toml(path, "training config")
+        unknown = sorted(set(data) - set(_TABLES))
+        if unknown:
+            raise ValueError(f"unknown tables {unknown}")
+        tables = parse_table("", data, _TABLES)
+        model = parse_table("[model]", tables.get("model", {}), _MODEL_SCHEMA)
+        schema = _options_schema()
+        options = {
+            **parse_table("[training]", tables.get("training", {}), schema),
+            **parse_table("[evaluation]", tables.get("evaluation", {}), schema),
+        }
+        if "hidden" in model:
+            model["hidden"] = tuple(int(h) if float(h).is_integer() else h for h in model["hidden"])
+        if "middle" in options:
+            options["middle"] = tuple(options["middle"])
+        ModelSpec(**model)  # the architecture options alone, checked while the file is named
+        return model, TrainConfig(**options)
+    except ValueError as err:
+        if str(path) in str(err):
+            raise
+        raise ValueError(f"training config {path}: {err}") from err
 
 
 def _monitor_mask(data: PushDataset, fraction: float, gen: torch.Generator) -> torch.Tensor:

@@ -41,7 +41,7 @@ def test_shipped_configs_parse():
 def test_config_errors_are_named(tmp_path: Path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[training]\nepochs = 5\nlearnin_rate = 0.1\n")
-    with pytest.raises(ValueError, match=r"unknown keys \['learnin_rate'\]"):
+    with pytest.raises(ValueError, match=r"toml: unknown \[training\] keys \[.learnin_rate.\]"):
         load_config(bad)
     bad.write_text("[optimiser]\nlr = 1\n")
     with pytest.raises(ValueError, match="unknown tables"):
