@@ -24,7 +24,6 @@ holds the comparison ``skillplan train`` computed when the model was made.
 
 from __future__ import annotations
 
-import json
 import random
 import shlex
 import time
@@ -172,14 +171,10 @@ def _arm(quick: bool) -> list[Run]:
 
 
 def _e3(model: Path) -> list[Run]:
-    from skillplan.skills.checkpoint import card_path
+    from skillplan.skills.checkpoint import read_card
 
     def execute(seed: int) -> Report:
-        path = card_path(model)
-        try:
-            return dict(json.loads(path.read_text()))
-        except (OSError, json.JSONDecodeError) as err:
-            raise ValueError(f"model card {path} cannot be read: {err}") from err
+        return read_card(model)
 
     return [Run("e3", "e3/card", (), execute, e3_rows)]
 

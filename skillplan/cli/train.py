@@ -61,7 +61,6 @@ def train(
       --config regressor --out /tmp/reg.safetensors --force
     """
     from skillplan.cli.common import seed_everything
-    from skillplan.io import atomic_write_json
     from skillplan.skills.checkpoint import card_path, save_model
     from skillplan.skills.dataset import read_manifest
     from skillplan.skills.models import ModelSpec
@@ -89,8 +88,6 @@ def train(
         + f" --out {out} --seed {seed}"
     )
     report["commands"] = {"collect": _collect_command(manifest, data), "train": command}
-    save_model(trained, out)
     report["checkpoint"] = str(out)
     report["card"] = str(card_path(out))
-    atomic_write_json(card_path(out), report)
-    emit(report, json_path)
+    emit(save_model(trained, out, report), json_path)

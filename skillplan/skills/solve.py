@@ -10,7 +10,6 @@ or a figure needs (:class:`SolveResult`).
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
@@ -25,7 +24,7 @@ from torch import Tensor
 from skillplan._paths import MODELS_DIR
 from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.cabinet import CabinetScene, load_scene
-from skillplan.skills.checkpoint import card_path, load_model
+from skillplan.skills.checkpoint import card_path, load_model, read_card
 from skillplan.skills.execute import Execution, Replanner, execute_plan
 from skillplan.skills.goals import GoalSet, generate_goal
 from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner
@@ -58,11 +57,8 @@ def check_model_object(checkpoint: Path, geometry: BottleGeometry) -> dict[str, 
             its object's identity differs from that of the scene's mesh file.
     """
     path = card_path(checkpoint)
-    try:
-        card = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ValueError(f"model card {path} cannot be read: {err}") from err
-    obj = card.get("object") if isinstance(card, dict) else None
+    card = read_card(checkpoint)
+    obj = card.get("object")
     if not isinstance(obj, dict) or not isinstance(obj.get("mesh_sha256"), str):
         raise ValueError(f"model card {path} does not say which object the model was trained on")
     if obj["mesh_sha256"] != geometry.digest:
@@ -152,8 +148,8 @@ def prepare(scene: str | Path, model_path: str | Path = DEFAULT_MODEL) -> Setup:
     geometry = BottleGeometry.build()
     cabinet = load_scene(scene, geometry)
     model_path = Path(model_path)
-    card = check_model_object(model_path, geometry)
     model = load_model(model_path, kind="mdn")
+    card = check_model_object(model_path, geometry)
     push_config = SceneConfig()
     pushes = PushGeometry(geometry, push_config.sampling, push_config.pusher_radius)
     return Setup(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import pickle
@@ -242,7 +243,8 @@ def test_checkpoint_round_trip_uses_safetensors_only(tmp_path: Path, monkeypatch
     with torch.no_grad():
         model.input_mean.normal_()
         model.delta_scale.fill_(0.03)
-    path = save_model(model, tmp_path / "m.safetensors")
+    path = tmp_path / "m.safetensors"
+    save_model(model, path)
 
     def forbidden(*args, **kwargs):
         raise AssertionError("loading a checkpoint must not unpickle")
@@ -260,7 +262,8 @@ def test_checkpoint_round_trip_uses_safetensors_only(tmp_path: Path, monkeypatch
 
 def test_checkpoint_of_another_architecture_is_named(tmp_path: Path):
     reg = small_model(spec=ModelSpec(kind="regressor", components=1, hidden=(16,))).float()
-    path = save_model(reg, tmp_path / "reg.safetensors")
+    path = tmp_path / "reg.safetensors"
+    save_model(reg, path)
     with pytest.raises(ValueError, match=r"reg\.safetensors holds a regressor model"):
         load_model(path, kind="mdn")
     # tensors that do not fit the declared architecture
@@ -271,6 +274,8 @@ def test_checkpoint_of_another_architecture_is_named(tmp_path: Path):
         "spec": json.dumps({**vars(SMALL), "components": 3}),
     }
     save_file({k: v.contiguous() for k, v in mdn.state_dict().items()}, str(bad), metadata=meta)
+    digest = hashlib.sha256(bad.read_bytes()).hexdigest()
+    bad.with_suffix(".json").write_text(json.dumps({"weights_sha256": digest}))
     with pytest.raises(ValueError, match=r"bad\.safetensors does not match its architecture"):
         load_model(bad)
     foreign = tmp_path / "foreign.safetensors"
