@@ -6,7 +6,14 @@ from typing import Annotated
 
 import typer
 
-from skillplan.cli.common import JsonOption, SeedOption, bench_app, emit, seed_everything
+from skillplan.cli.common import (
+    JsonOption,
+    SeedOption,
+    bench_app,
+    check_outputs,
+    emit,
+    seed_everything,
+)
 
 
 @bench_app.command("core")
@@ -21,6 +28,7 @@ def core(
     """
     from skillplan.bench import bench_core
 
+    check_outputs({"--json": json_path})
     seed_everything(seed)
     emit(bench_core(quick=quick, seed=seed), json_path)
 
@@ -41,6 +49,7 @@ def plan(
     """
     from skillplan.tasks import TASKS, get_task
 
+    check_outputs({"--json": json_path})
     seed_everything(seed)
     names = task or list(TASKS)
     report = {name: get_task(name).benchmark(quick=quick) for name in names}
@@ -60,6 +69,7 @@ def solve(
     """
     from skillplan.skills.solve_bench import bench_solve
 
+    check_outputs({"--json": json_path})
     seed_everything(seed)
     if quick:
         report = bench_solve(

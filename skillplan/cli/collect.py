@@ -13,6 +13,7 @@ from skillplan.cli.common import (
     SeedOption,
     app,
     bench_app,
+    check_outputs,
     emit,
     seed_everything,
 )
@@ -61,6 +62,7 @@ def collect(
     from skillplan.skills.sampling import PushSampling
     from skillplan.skills.scene import SceneConfig
 
+    check_outputs({"--out": out, "--json": json_path, "--rerun": rerun}, directories=("--out",))
     seed_everything(seed)
     spec = CollectSpec(
         pushes=pushes,
@@ -91,5 +93,6 @@ def bench_collect(
     """
     from skillplan.skills.collect import benchmark
 
+    check_outputs({"--json": json_path})
     seed_everything(seed)
     emit(benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed), json_path)

@@ -7,6 +7,7 @@ it needs when it runs).
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import random
@@ -81,6 +82,61 @@ def check_device(device: str) -> torch.device:
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("--device cuda requested but no CUDA device is available")
     return dev
+
+
+_TEMP_SUFFIX = re.compile(r"\.[A-Za-z0-9_]{8}(?:[0-9a-f]{24})?\.tmp")
+"""Name tail of our temp files: mkstemp's 8 characters (:mod:`skillplan.io`) or the
+recording's 32 hex digits (:mod:`skillplan.viz.recording`)."""
+
+
+def _writable(option: str, path: Path, directory: bool) -> None:
+    """Raise ``ValueError`` unless ``path`` can be (re)written by an atomic rename."""
+    if path.exists() and not (path.is_dir() if directory else path.is_file()):
+        kind = "not a directory" if directory else "a directory" if path.is_dir() else "not a file"
+        raise ValueError(f"{option} {path} is {kind}")
+    parent = (path if directory else path.parent).absolute()
+    while not parent.exists():  # created by the writer (atomic writes make parents)
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{option} {path}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path}: directory {parent} is not writable")
+
+
+def check_outputs(outputs: dict[str, Path | None], directories: tuple[str, ...] = ()) -> None:
+    """Check every output of a command before its work starts, and clean our stale temp files.
+
+    Refuses two outputs on one path (``--json`` equal to ``--out`` would replace
+    the checkpoint by the report), a file output that is a directory (or a
+    directory output that is a file), and a target whose nearest existing parent
+    is not a writable directory. Missing parent directories are fine: every
+    writer creates them. Temp files left beside an output by a killed run
+    (``.NAME.XXXXXXXX.tmp``) are removed.
+
+    Args:
+        outputs: option (as the user typed it, e.g. ``"--json"``) -> path; ``None``: not asked for.
+        directories: the options in ``outputs`` that name directories (``collect --out``).
+    """
+    given = {option: path for option, path in outputs.items() if path is not None}
+    seen: dict[Path, str] = {}
+    for option, path in given.items():
+        key = path.expanduser().resolve()
+        if key in seen:
+            raise ValueError(f"{seen[key]} and {option} name the same file {path}: give two paths")
+        seen[key] = option
+    for folder in (d for d in directories if d in given):
+        root = given[folder].expanduser().resolve()
+        for option, path in given.items():
+            if root in path.expanduser().resolve().parents:
+                raise ValueError(f"{option} {path} is inside {folder} {given[folder]}")
+    for option, path in given.items():
+        directory = option in directories
+        _writable(option, path, directory)
+        if not directory and path.parent.is_dir():
+            prefix = f".{path.name}"
+            for stale in path.parent.glob(f"{glob.escape(prefix)}.*.tmp"):
+                if _TEMP_SUFFIX.fullmatch(stale.name[len(prefix) :]):
+                    stale.unlink(missing_ok=True)
 
 
 def emit(report: dict[str, Any], json_path: Path | None) -> None:

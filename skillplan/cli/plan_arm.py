@@ -13,6 +13,7 @@ from skillplan.cli.common import (
     RerunOption,
     SeedOption,
     check_device,
+    check_outputs,
     emit,
     plan_app,
     seed_everything,
@@ -69,6 +70,7 @@ def arm(
     """
     from skillplan.tasks import arm as task
 
+    check_outputs({"--json": json_path, "--rerun": rerun})
     if check_device(device).type != "cpu":
         raise ValueError("plan arm runs on the CPU (its MPPI samples there); use --device cpu")
     defaults = task.Config()

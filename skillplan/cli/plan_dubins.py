@@ -13,6 +13,7 @@ from skillplan.cli.common import (
     RerunOption,
     SeedOption,
     check_device,
+    check_outputs,
     emit,
     plan_app,
 )
@@ -91,6 +92,7 @@ def dubins(
     from skillplan.cli.common import seed_everything
     from skillplan.tasks.dubins import Config, run
 
+    check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     if check_device(device).type != "cpu":
         raise ValueError("the dubins task runs on the CPU (its NLP backends are SciPy's)")
     cov = _numbers("--goal-cov", goal_cov, 4)

@@ -13,6 +13,7 @@ from skillplan.cli.common import (
     RerunOption,
     SeedOption,
     check_device,
+    check_outputs,
     emit,
     plan_app,
     seed_everything,
@@ -76,6 +77,7 @@ def intercept(
     """
     from skillplan.tasks import intercept as task
 
+    check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     if check_device(device).type != "cpu":
         raise ValueError("the intercept task runs on the CPU (float64, small batches)")
     if seeds < 1:

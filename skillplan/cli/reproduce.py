@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from skillplan.cli.common import JsonOption, SeedOption, app
+from skillplan.cli.common import JsonOption, SeedOption, app, check_outputs
 
 
 @app.command("reproduce")
@@ -53,6 +53,7 @@ def reproduce(
     from skillplan.reproduce import markdown_table
     from skillplan.reproduce import reproduce as run_reproduce
 
+    check_outputs({"--json": json_path})
     report = run_reproduce(quick=quick, only=only or (), model=model, seed=seed, progress=progress)
     if json_path is not None:
         atomic_write_json(json_path, report)

@@ -17,6 +17,7 @@ from skillplan.cli.common import (
     SeedOption,
     app,
     check_device,
+    check_outputs,
     emit,
     seed_everything,
 )
@@ -121,6 +122,7 @@ def solve(
     from skillplan.skills.solve import DEFAULT_MODEL
     from skillplan.skills.solve import solve as run_solve
 
+    check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     if check_device(device).type != "cpu":
         raise ValueError("skillplan solve runs on the CPU (the simulator and small batches)")
     if max_steps < 1:

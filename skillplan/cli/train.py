@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from skillplan.cli.common import DeviceOption, JsonOption, SeedOption, app, check_device, emit
+from skillplan.cli.common import (
+    DeviceOption,
+    JsonOption,
+    SeedOption,
+    app,
+    check_device,
+    check_outputs,
+    emit,
+)
 
 
 def _collect_command(manifest: dict, data: Path) -> str:
@@ -77,8 +85,7 @@ def train(
     for path in (out, card_path(out)):
         if path.exists() and not force:
             raise ValueError(f"{path} exists; pass --force to overwrite it")
-    if out.is_dir():
-        raise ValueError(f"--out {out} is a directory")
+    check_outputs({"--out": out, "the card of --out": card_path(out), "--json": json_path})
     manifest = read_manifest(data)
     seed_everything(seed)
     trained, report = run_train(data, spec, train_config, seed=seed, device=dev, progress=progress)

@@ -65,8 +65,7 @@ class Recording:
     def __enter__(self) -> Recording:
         if self._used:
             raise RuntimeError("a Recording can only be opened once")
-        if not self.path.parent.is_dir():
-            raise FileNotFoundError(f"directory {str(self.path.parent)!r} does not exist")
+        self.path.parent.mkdir(parents=True, exist_ok=True)  # as every atomic write does
         self._used = True
         stream = rr.RecordingStream(self.application_id, recording_id=uuid.uuid4())
         if not rr.is_enabled(stream):
