@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import re
 import zipfile
 from dataclasses import dataclass, fields
@@ -35,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from skillplan._schema import Field, parse_table, read_json
 from skillplan.io import atomic_write_bytes
 
 if TYPE_CHECKING:
@@ -47,6 +47,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "DatasetError",
     "PushDataset",
+    "check_shard_list",
     "load_columns",
     "load_dataset",
     "manifest_digest",
@@ -137,6 +138,8 @@ def _check_columns(columns: dict[str, NDArray], name: str) -> int:
                 f"{name}: column {key} has dtype {col.dtype} shape {col.shape}, "
                 f"expected {np.dtype(dtype)} {(rows, *shape)}"
             )
+        if col.dtype.kind == "f" and not bool(np.isfinite(col).all()):
+            raise DatasetError(f"{name}: column {key} holds NaN or inf")
     return rows
 
 
@@ -171,18 +174,42 @@ def read_shard(
     return arrays
 
 
+_COUNT = Field(int, low=0)
+_MANIFEST_SCHEMA = {
+    "fingerprint": Field(str),
+    "seed": _COUNT,
+    "pushes": Field(int, low=1),
+    "noops_per_push": _COUNT,
+    "rows": _COUNT,
+    "shard_size": Field(int, low=1),
+    "num_shards": Field(int, low=1),
+    "scene": Field(dict),
+    "split": Field(dict),
+    "complete": Field(bool),
+}
+_ENTRY_SCHEMA = {
+    "name": Field(str),
+    "index": _COUNT,
+    "rows": _COUNT,
+    "sha256": Field(str),
+    "pushes": _COUNT,
+    "split": Field(str),
+}
+
+
 def read_manifest(directory: str | Path) -> dict[str, Any]:
-    """Parse and check ``DIR/manifest.json``.
+    """Parse and check ``DIR/manifest.json``: format, schema version, the types of its keys.
 
     Raises:
-        DatasetError: if it is missing, unreadable, not this format or another schema.
+        DatasetError: if it is missing, unreadable, not this format or another schema,
+            or a key the loaders use is missing or of the wrong type (named).
     """
     path = Path(directory) / MANIFEST
+    if not path.exists():
+        raise DatasetError(f"{directory} holds no {MANIFEST}: not a push dataset")
     try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError as err:
-        raise DatasetError(f"{directory} holds no {MANIFEST}: not a push dataset") from err
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        manifest = read_json(path, "manifest")
+    except ValueError as err:
         raise DatasetError(f"{path} is corrupt: {err}") from err
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise DatasetError(f"{path} is not a {FORMAT} manifest")
@@ -191,7 +218,71 @@ def read_manifest(directory: str | Path) -> dict[str, Any]:
             f"{path} has schema version {manifest.get('schema_version')}, "
             f"this skillplan reads {SCHEMA_VERSION}"
         )
+    try:
+        parse_table("manifest", {k: manifest.get(k) for k in _MANIFEST_SCHEMA}, _MANIFEST_SCHEMA)
+        parse_table(
+            "manifest split",
+            manifest["split"],
+            {"val_every": Field(int, low=1)} | {"rule": Field(str, required=False)},
+        )
+        shards = manifest.get("shards")
+        if not isinstance(shards, list):
+            raise ValueError(f"manifest shards must be a list, got {type(shards).__name__}")
+        for i, entry in enumerate(shards):
+            parse_table(f"manifest shards[{i}]", entry, _ENTRY_SCHEMA)
+    except ValueError as err:
+        raise DatasetError(f"{path}: {err}") from err
     return manifest
+
+
+def check_shard_list(directory: str | Path, manifest: dict[str, Any]) -> None:
+    """Account for every shard of a complete dataset: the manifest against the rules and files.
+
+    Each index ``0 .. num_shards - 1`` listed exactly once under its own name, with
+    the pushes and rows of its push range and the split of :func:`shard_split`;
+    the rows summing to the manifest's; and every ``shard-*.npz`` file in the
+    directory listed. A hand-edited manifest that drops, duplicates or relabels a
+    shard would otherwise train on the wrong rows.
+
+    Raises:
+        DatasetError: naming the first shard that disagrees.
+    """
+    root = Path(directory)
+    repair = f"; collect --resume with the dataset's settings rewrites the manifest of {root}"
+    pushes, size, k = manifest["pushes"], manifest["shard_size"], 1 + manifest["noops_per_push"]
+    count = -(-pushes // size)
+    if manifest["num_shards"] != count or manifest["rows"] != pushes * k:
+        raise DatasetError(
+            f"{root / MANIFEST}: {pushes} pushes in shards of {size} make {count} shards of "
+            f"{pushes * k} rows, it says {manifest['num_shards']} and {manifest['rows']}{repair}"
+        )
+    listed: dict[int, dict[str, Any]] = {}
+    for entry in manifest["shards"]:
+        index = entry["index"]
+        if index in listed or index >= count:
+            what = "twice" if index in listed else f"beyond the last ({count - 1})"
+            raise DatasetError(f"{root / MANIFEST} lists shard {index} {what}{repair}")
+        in_shard = min(pushes, (index + 1) * size) - index * size
+        expected = {
+            "name": shard_name(index),
+            "pushes": in_shard,
+            "rows": in_shard * k,
+            "split": shard_split(index, count, manifest["split"]["val_every"]),
+        }
+        for key, value in expected.items():
+            if entry[key] != value:
+                raise DatasetError(
+                    f"{root / MANIFEST}: shard {index} has {key} {entry[key]!r}, "
+                    f"expected {value!r}{repair}"
+                )
+        listed[index] = entry
+    missing = sorted(set(range(count)) - set(listed))
+    if missing:
+        raise DatasetError(f"{root / MANIFEST} does not list shard {missing[0]}{repair}")
+    names = {e["name"] for e in listed.values()}
+    stray = sorted(p.name for p in root.glob("shard-*.npz") if p.name not in names)
+    if stray:
+        raise DatasetError(f"{root / stray[0]} is not listed in {root / MANIFEST}{repair}")
 
 
 def manifest_digest(directory: str | Path) -> str:
@@ -216,6 +307,7 @@ def verify_dataset(directory: str | Path) -> dict[str, Any]:
             f"{root} is incomplete: {len(entries)} of {manifest['num_shards']} shards; "
             "finish it with skillplan collect --resume"
         )
+    check_shard_list(root, manifest)
     k = 1 + manifest["noops_per_push"]
     seen = 0
     for entry in entries:
@@ -308,6 +400,7 @@ def load_columns(
     manifest = read_manifest(root)
     if not manifest.get("complete"):
         raise DatasetError(f"{root} is incomplete; finish it with skillplan collect --resume")
+    check_shard_list(root, manifest)
     chosen = [e for e in manifest["shards"] if split == "all" or e["split"] == split]
     if not chosen:
         raise DatasetError(f"{root} has no {split} shards")
