@@ -247,7 +247,7 @@ def test_cli_bad_input_exit_code_2_one_line(
         "holds a different dataset": [
             "--out", str(existing), "--pushes", "3", "--shard-size", "3", "--seed", "9",
         ],
-        "shard-00000.npz is corrupt": [
+        "shard-00000.npz is not a readable .npz file": [
             "--out", str(corrupt), "--pushes", "3", "--shard-size", "3", "--resume",
         ],
     }  # fmt: skip
