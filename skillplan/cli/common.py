@@ -37,7 +37,19 @@ bench_app = typer.Typer(
     no_args_is_help=True,
 )
 
-SeedOption = Annotated[int, typer.Option(help="Random seed (recorded in the report).")]
+MAX_SEED = 2**63 - 1
+"""Seeds are 63-bit: torch takes signed 64-bit seeds, and every command accepts the same range."""
+
+
+def _check_seed(seed: int) -> int:
+    if not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"--seed must be an integer in [0, 2^63 - 1], got {seed}")
+    return seed
+
+
+SeedOption = Annotated[
+    int, typer.Option(help="Random seed (recorded in the report).", callback=_check_seed)
+]
 DeviceOption = Annotated[str, typer.Option(help="Torch device, e.g. cpu or cuda.")]
 JsonOption = Annotated[
     Path | None, typer.Option("--json", help="Write the machine-readable report here.")

@@ -131,21 +131,20 @@ def solve(
         raise ValueError(f"--execute must be >= 0, got {execute}")
     if replan and execute == 0:
         raise ValueError("--replan re-plans during executions: give --execute N too")
+    config = PlannerConfig(  # checked even with --reduced, which replaces the search sizes
+        particles=particles,
+        samples=samples,
+        elites=elites,
+        iterations=iterations,
+        max_steps=max_steps,
+        accept=accept,
+        loss=loss,
+        projection=projection,
+        terminal=terminal,
+    )
     if reduced:
         config = PlannerConfig.reduced(
             max_steps, accept, loss=loss, projection=projection, terminal=terminal
-        )
-    else:
-        config = PlannerConfig(
-            particles=particles,
-            samples=samples,
-            elites=elites,
-            iterations=iterations,
-            max_steps=max_steps,
-            accept=accept,
-            loss=loss,
-            projection=projection,
-            terminal=terminal,
         )
     seed_everything(seed)
     with _bars(progress) as bars:

@@ -56,6 +56,15 @@ from skillplan.skills.simulate import GENERATOR, Job, run_jobs, simulate_bare
 __all__ = ["CollectSpec", "benchmark", "collect", "fingerprint"]
 
 
+ROW_BYTES = sum(np.dtype(d).itemsize * int(np.prod(shape)) for d, shape, _ in COLUMNS.values())
+"""Bytes of one dataset row (the columns of :data:`~skillplan.skills.dataset.COLUMNS`)."""
+MAX_ROWS = 10**8
+"""Most rows in a dataset: ``train`` loads all of them (28 GB of columns at the bound,
+the shipped model's data are 360,000 rows)."""
+MAX_SHARD_ROWS = 10**6
+"""Most rows in one shard, built in a worker's memory before it is written (280 MB)."""
+
+
 @dataclass(frozen=True)
 class CollectSpec:
     """The identity of a dataset: what to collect (not how: workers are free).
@@ -82,6 +91,19 @@ class CollectSpec:
         check_positive_int("val_every", self.val_every)
         check_nonnegative_int("noops", self.noops)
         check_nonnegative_int("seed", self.seed)
+        rows = self.pushes * (1 + self.noops)
+        if rows > MAX_ROWS:
+            raise ValueError(
+                f"pushes x (1 + noops) = {rows:.3g} rows exceed {MAX_ROWS:.0e}: train holds "
+                f"every row in memory ({ROW_BYTES} B each, {MAX_ROWS * ROW_BYTES / 1e9:.0f} GB "
+                "at the bound)"
+            )
+        shard_rows = min(self.shard_size, self.pushes) * (1 + self.noops)
+        if shard_rows > MAX_SHARD_ROWS:
+            raise ValueError(
+                f"shard_size x (1 + noops) = {shard_rows:.3g} rows exceed {MAX_SHARD_ROWS:.0e} "
+                "per shard: a worker builds its shard in memory; use a smaller --shard-size"
+            )
 
     @property
     def num_shards(self) -> int:

@@ -59,6 +59,13 @@ __all__ = ["PlannerConfig", "SkillPlan", "SkillPlanner"]
 SOLVERS = ("cem", "mppi")
 
 
+MAX_BATCH = 2**20
+"""Most particles pushed through the model at once (candidates x particles): each
+row carries 28 inputs, two hidden layers of 256 and the mixture outputs through
+the network in float32 (about 2.7 kB), 2.7 GB at the bound; the default search is
+256 x 64 = 16,384."""
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Settings of :class:`SkillPlanner`.
@@ -136,6 +143,15 @@ class PlannerConfig:
             check_nonnegative_int(name, getattr(self, name))
         if self.elites > self.samples:
             raise ValueError("elites must not exceed samples")
+        for what, rows in (
+            ("samples x particles", self.samples * self.particles),
+            ("eval_particles", self.eval_particles),
+        ):
+            if rows > MAX_BATCH:
+                raise ValueError(
+                    f"{what} = {rows} exceeds {MAX_BATCH} model evaluations per push step "
+                    "(about 2.7 GB of network activations)"
+                )
         if not 0.0 <= self.accept <= 1.0:
             raise ValueError(f"accept must lie in [0, 1], got {self.accept}")
         if not 0.0 <= self.tolerance <= 1.0:

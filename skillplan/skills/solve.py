@@ -34,6 +34,10 @@ from skillplan.skills.scene import SceneConfig
 __all__ = ["DEFAULT_MODEL", "Setup", "SolveResult", "check_model_object", "prepare", "solve"]
 
 DEFAULT_MODEL = MODELS_DIR / "push-mdn3.safetensors"
+MAX_EXECUTIONS = 10_000
+"""Most PyBullet executions of a plan: the report and the recording keep every
+executed trajectory, and each takes about 0.1-0.3 s of simulation (an hour at the
+bound; the paper's success rates use 50)."""
 
 
 @dataclass
@@ -194,8 +198,8 @@ def solve(
     """
     start = time.perf_counter()
     config = config or PlannerConfig()
-    if not isinstance(execute, int) or execute < 0:
-        raise ValueError(f"execute must be a non-negative integer, got {execute!r}")
+    if not isinstance(execute, int) or not 0 <= execute <= MAX_EXECUTIONS:
+        raise ValueError(f"execute must be an integer in [0, {MAX_EXECUTIONS}], got {execute!r}")
     if replan and execute == 0:
         raise ValueError("replan re-plans during executions: it needs execute > 0")
     setup = prepare(scene, model_path)

@@ -19,6 +19,12 @@ PAPER_KL_TO_GOAL = {"kl": 0.796, "ce": 2.272, "logpdf": 0.770, "deterministic": 
 Pair = tuple[float, float]
 
 
+MAX_ROLLOUTS = 100_000
+"""Most evaluation rollouts: their states ``[R, T + 1, 6]`` float64 are kept for the
+fit and the figure, 4.8 kB per rollout at the paper's T = 100 (480 MB at the bound;
+the paper uses 500)."""
+
+
 @dataclass(frozen=True)
 class Config:
     """Ball-rolling settings; defaults are the paper's (App. D.2) where it gives them.
@@ -103,8 +109,11 @@ class Config:
             "goal_samples",
         ):
             check_positive_int(name, getattr(self, name))
-        if self.rollouts < 2:
-            raise ValueError(f"rollouts must be at least 2 to fit a Gaussian, got {self.rollouts}")
+        if not 2 <= self.rollouts <= MAX_ROLLOUTS:
+            raise ValueError(
+                f"rollouts must lie in [2, {MAX_ROLLOUTS}] (at least 2 to fit a Gaussian), "
+                f"got {self.rollouts}"
+            )
         if self.cem_elites > self.cem_samples:
             raise ValueError("cem_elites must not exceed cem_samples")
         for name in (
