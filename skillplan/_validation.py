@@ -85,6 +85,29 @@ def check_probabilities(name: str, weights: Tensor) -> Tensor:
     return weights
 
 
+def check_value(
+    name: str, value: Tensor, event_shape: torch.Size, batch_shape: torch.Size
+) -> Tensor:
+    """Require a finite ``[..., *event_shape]`` tensor whose batch broadcasts with ``batch_shape``
+    (the argument of a ``log_prob``)."""
+    n = len(event_shape)
+    if n == 1:
+        check_event_vector(name, value, event_shape[0])
+    elif check_finite(name, value).dim() < n or value.shape[value.dim() - n :] != event_shape:
+        raise ValueError(
+            f"{name} must have shape [..., {', '.join(map(str, event_shape))}], "
+            f"got {tuple(value.shape)}"
+        )
+    try:
+        torch.broadcast_shapes(value.shape[: value.dim() - n], batch_shape)
+    except RuntimeError:
+        raise ValueError(
+            f"{name} has batch shape {tuple(value.shape[: value.dim() - n])}, which does not "
+            f"broadcast with the distribution's {tuple(batch_shape)}"
+        ) from None
+    return value
+
+
 def check_choice(name: str, value: str, choices: tuple[str, ...]) -> str:
     """Require ``value`` to be one of ``choices``."""
     if value not in choices:

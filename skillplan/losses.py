@@ -165,6 +165,20 @@ def _ordered(
 ) -> tuple[Distribution, Distribution]:
     """(expectation distribution, log-density distribution) for the projection."""
     check_choice("projection", projection, PROJECTIONS)
+    for name, d in (("q", q), ("p", p)):
+        if not isinstance(d, Distribution):
+            raise TypeError(f"{name} must be a torch Distribution, got {type(d).__name__}")
+    if q.event_shape != p.event_shape:
+        raise ValueError(
+            f"q and p have different event shapes {tuple(q.event_shape)} and {tuple(p.event_shape)}"
+        )
+    try:
+        torch.broadcast_shapes(q.batch_shape, p.batch_shape)
+    except RuntimeError:
+        raise ValueError(
+            f"q and p have batch shapes {tuple(q.batch_shape)} and {tuple(p.batch_shape)}, "
+            "which do not broadcast"
+        ) from None
     return (q, p) if projection == "I" else (p, q)
 
 

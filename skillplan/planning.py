@@ -212,6 +212,11 @@ class Problem:
             raise ValueError("terminal and terminal_fit apply to particle beliefs only")
         self.terminal_fit = terminal_fit or fit_gaussian_terminal
         self.state_cost = state_cost
+        if not isinstance(dynamics, Dynamics):
+            raise TypeError(
+                f"dynamics must be a skillplan Dynamics (subclass it: __call__, action_dim, "
+                f"process_noise), not {type(dynamics).__name__}"
+            )
         self.dynamics = dynamics
         self.initial_belief = initial_belief
         self.goal = goal

@@ -9,7 +9,12 @@ from torch import Tensor
 from torch.distributions import Distribution, MultivariateNormal
 
 from skillplan._types import Shape
-from skillplan._validation import check_covariance, check_event_vector, check_scale_tril
+from skillplan._validation import (
+    check_covariance,
+    check_event_vector,
+    check_scale_tril,
+    check_value,
+)
 
 
 class Gaussian(MultivariateNormal):
@@ -49,6 +54,14 @@ class Gaussian(MultivariateNormal):
         super().__init__(
             loc, covariance_matrix=covariance_matrix, scale_tril=scale_tril, validate_args=False
         )
+        self._check_values = validate_args is not False
+
+    def log_prob(self, value: Tensor) -> Tensor:
+        """``log N(value)`` ``[...]`` for ``value [..., n]`` (finite, batch broadcastable;
+        checked unless built with ``validate_args=False``)."""
+        if self._check_values:
+            check_value("value", value, self.event_shape, self.batch_shape)
+        return super().log_prob(value)
 
     def sigma_points(self, beta: float | None = None) -> tuple[Tensor, Tensor]:
         """Sigma points ``[..., 2n + 1, n]`` and weights ``[2n + 1]``; see :func:`sigma_points`."""

@@ -7,7 +7,12 @@ from torch import Tensor
 from torch.distributions import Categorical, Distribution, constraints
 
 from skillplan._types import Shape
-from skillplan._validation import check_covariance, check_event_vector, check_probabilities
+from skillplan._validation import (
+    check_covariance,
+    check_event_vector,
+    check_probabilities,
+    check_value,
+)
 from skillplan.distributions.gaussian import Gaussian
 
 
@@ -38,6 +43,8 @@ class Mixture(Distribution):
         """Mixture with unnormalised log-weights ``logits [..., K]``."""
         if logits.dim() < 1 or bool(torch.isnan(logits).any() | (logits == torch.inf).any()):
             raise ValueError("logits must be [..., K] without NaN or +inf (-inf drops a component)")
+        if bool((logits == -torch.inf).all(-1).any()):
+            raise ValueError("logits must keep at least one component (all are -inf)")
         mixture = cls.__new__(cls)
         mixture._init(logits.log_softmax(-1), components)
         return mixture
@@ -78,6 +85,7 @@ class Mixture(Distribution):
         return self.components.log_prob(self._pad(value)) + self.log_weights
 
     def log_prob(self, value: Tensor) -> Tensor:
+        check_value("value", value, self.event_shape, self.batch_shape)
         return self.component_log_prob(value).logsumexp(-1)
 
     def responsibilities(self, value: Tensor) -> Tensor:
