@@ -94,6 +94,11 @@ def _outputs_cases(tmp: Path) -> dict[str, tuple[list[str], str, Path]]:
             "is a directory",
             j,
         ),
+        "--json where nothing can be written": (
+            ["plan", "ball", "--reduced", "--json", "/proc/skillplan-report.json"],
+            "cannot write in /proc",
+            j,
+        ),
         "--figure under a file": (
             [*solve, "--figure", str(j / "plan.png")],
             "is not a directory",

@@ -12,6 +12,7 @@ import json
 import os
 import random
 import re
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -111,8 +112,12 @@ def _writable(option: str, path: Path, directory: bool) -> None:
         parent = parent.parent
     if not parent.is_dir():
         raise ValueError(f"{option} {path}: {parent} is not a directory")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{option} {path}: directory {parent} is not writable")
+    try:  # a real file, as the atomic write will make (permission bits do not bind root)
+        fd, probe = tempfile.mkstemp(prefix=".skillplan-probe.", dir=parent)
+    except OSError as err:
+        raise ValueError(f"{option} {path}: cannot write in {parent}: {err.strerror}") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def check_outputs(outputs: dict[str, Path | None], directories: tuple[str, ...] = ()) -> None:
