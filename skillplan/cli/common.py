@@ -7,10 +7,12 @@ it needs when it runs).
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import random
 import re
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -36,7 +38,19 @@ bench_app = typer.Typer(
     no_args_is_help=True,
 )
 
-SeedOption = Annotated[int, typer.Option(help="Random seed (recorded in the report).")]
+MAX_SEED = 2**63 - 1
+"""Seeds are 63-bit: torch takes signed 64-bit seeds, and every command accepts the same range."""
+
+
+def _check_seed(seed: int) -> int:
+    if not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"--seed must be an integer in [0, 2^63 - 1], got {seed}")
+    return seed
+
+
+SeedOption = Annotated[
+    int, typer.Option(help="Random seed (recorded in the report).", callback=_check_seed)
+]
 DeviceOption = Annotated[str, typer.Option(help="Torch device, e.g. cpu or cuda.")]
 JsonOption = Annotated[
     Path | None, typer.Option("--json", help="Write the machine-readable report here.")
@@ -81,6 +95,65 @@ def check_device(device: str) -> torch.device:
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("--device cuda requested but no CUDA device is available")
     return dev
+
+
+_TEMP_SUFFIX = re.compile(r"\.[A-Za-z0-9_]{8}(?:[0-9a-f]{24})?\.tmp")
+"""Name tail of our temp files: mkstemp's 8 characters (:mod:`skillplan.io`) or the
+recording's 32 hex digits (:mod:`skillplan.viz.recording`)."""
+
+
+def _writable(option: str, path: Path, directory: bool) -> None:
+    """Raise ``ValueError`` unless ``path`` can be (re)written by an atomic rename."""
+    if path.exists() and not (path.is_dir() if directory else path.is_file()):
+        kind = "not a directory" if directory else "a directory" if path.is_dir() else "not a file"
+        raise ValueError(f"{option} {path} is {kind}")
+    parent = (path if directory else path.parent).absolute()
+    while not parent.exists():  # created by the writer (atomic writes make parents)
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{option} {path}: {parent} is not a directory")
+    try:  # a real file, as the atomic write will make (permission bits do not bind root)
+        fd, probe = tempfile.mkstemp(prefix=".skillplan-probe.", dir=parent)
+    except OSError as err:
+        raise ValueError(f"{option} {path}: cannot write in {parent}: {err.strerror}") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def check_outputs(outputs: dict[str, Path | None], directories: tuple[str, ...] = ()) -> None:
+    """Check every output of a command before its work starts, and clean our stale temp files.
+
+    Refuses two outputs on one path (``--json`` equal to ``--out`` would replace
+    the checkpoint by the report), a file output that is a directory (or a
+    directory output that is a file), and a target whose nearest existing parent
+    is not a writable directory. Missing parent directories are fine: every
+    writer creates them. Temp files left beside an output by a killed run
+    (``.NAME.XXXXXXXX.tmp``) are removed.
+
+    Args:
+        outputs: option (as the user typed it, e.g. ``"--json"``) -> path; ``None``: not asked for.
+        directories: the options in ``outputs`` that name directories (``collect --out``).
+    """
+    given = {option: path for option, path in outputs.items() if path is not None}
+    seen: dict[Path, str] = {}
+    for option, path in given.items():
+        key = path.expanduser().resolve()
+        if key in seen:
+            raise ValueError(f"{seen[key]} and {option} name the same file {path}: give two paths")
+        seen[key] = option
+    for folder in (d for d in directories if d in given):
+        root = given[folder].expanduser().resolve()
+        for option, path in given.items():
+            if root in path.expanduser().resolve().parents:
+                raise ValueError(f"{option} {path} is inside {folder} {given[folder]}")
+    for option, path in given.items():
+        directory = option in directories
+        _writable(option, path, directory)
+        if not directory and path.parent.is_dir():
+            prefix = f".{path.name}"
+            for stale in path.parent.glob(f"{glob.escape(prefix)}.*.tmp"):
+                if _TEMP_SUFFIX.fullmatch(stale.name[len(prefix) :]):
+                    stale.unlink(missing_ok=True)
 
 
 def emit(report: dict[str, Any], json_path: Path | None) -> None:

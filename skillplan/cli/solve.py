@@ -17,6 +17,7 @@ from skillplan.cli.common import (
     SeedOption,
     app,
     check_device,
+    check_outputs,
     emit,
     seed_everything,
 )
@@ -47,7 +48,9 @@ def solve(
     ] = "cabinet-tall",
     model: Annotated[
         Path | None,
-        typer.Option(help="Push model checkpoint (default: the shipped 3-component MDN)."),
+        typer.Option(
+            help="Push model checkpoint (default: the shipped model for the scene's object)."
+        ),
     ] = None,
     max_steps: Annotated[int, typer.Option(help="Longest plan tried (pushes).")] = 2,
     execute: Annotated[
@@ -118,9 +121,9 @@ def solve(
       skillplan solve --loss kl --projection M --terminal fit --execute 50
     """
     from skillplan.skills.planner import PlannerConfig
-    from skillplan.skills.solve import DEFAULT_MODEL
     from skillplan.skills.solve import solve as run_solve
 
+    check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     if check_device(device).type != "cpu":
         raise ValueError("skillplan solve runs on the CPU (the simulator and small batches)")
     if max_steps < 1:
@@ -129,27 +132,26 @@ def solve(
         raise ValueError(f"--execute must be >= 0, got {execute}")
     if replan and execute == 0:
         raise ValueError("--replan re-plans during executions: give --execute N too")
+    config = PlannerConfig(  # checked even with --reduced, which replaces the search sizes
+        particles=particles,
+        samples=samples,
+        elites=elites,
+        iterations=iterations,
+        max_steps=max_steps,
+        accept=accept,
+        loss=loss,
+        projection=projection,
+        terminal=terminal,
+    )
     if reduced:
         config = PlannerConfig.reduced(
             max_steps, accept, loss=loss, projection=projection, terminal=terminal
-        )
-    else:
-        config = PlannerConfig(
-            particles=particles,
-            samples=samples,
-            elites=elites,
-            iterations=iterations,
-            max_steps=max_steps,
-            accept=accept,
-            loss=loss,
-            projection=projection,
-            terminal=terminal,
         )
     seed_everything(seed)
     with _bars(progress) as bars:
         result = run_solve(
             scene,
-            model or DEFAULT_MODEL,
+            model,
             config,
             execute=execute,
             seed=seed,

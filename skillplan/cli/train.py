@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from skillplan.cli.common import DeviceOption, JsonOption, SeedOption, app, check_device, emit
+from skillplan.cli.common import (
+    DeviceOption,
+    JsonOption,
+    SeedOption,
+    app,
+    check_device,
+    check_outputs,
+    emit,
+)
 
 
 def _collect_command(manifest: dict, data: Path) -> str:
@@ -36,12 +44,18 @@ def train(
     ],
     model: Annotated[str, typer.Option("--model", help="mdn or regressor.")] = "mdn",
     components: Annotated[
-        int, typer.Option("--components", help="Mixture components K (mdn; 1 for regressor).")
-    ] = 2,
+        int | None,
+        typer.Option(
+            "--components",
+            help="Mixture components K (default: 3 for mdn, as shipped; 1 for regressor).",
+        ),
+    ] = None,
     config: Annotated[
         str | None,
         typer.Option(
-            "--config", help="A shipped training config by name (mdn3, tiny, ...) or a TOML path."
+            "--config",
+            help="A shipped training config by name (mdn3, tiny, ...) or a TOML path "
+            "(default: the shipped config of the architecture, mdnK or regressor).",
         ),
     ] = None,
     force: Annotated[
@@ -54,10 +68,12 @@ def train(
 ) -> None:
     """Train an SE(3) mixture density network or a point regressor; write safetensors + card.
 
+    With only --data and --out it follows the recipe of the shipped model (a
+    3-component MDN, config mdn3).
+
     Examples:
 
-      skillplan train --data /tmp/push-60kf --model mdn --components 3
-      --config mdn3 --out data/models/push-mdn3.safetensors
+      skillplan train --data /tmp/push-60kf --out data/models/push-mdn3.safetensors
 
       skillplan train --data /tmp/push-40k --model mdn --components 1
       --config mdn1 --out /tmp/mdn1.safetensors --json mdn1.json
@@ -65,16 +81,19 @@ def train(
       skillplan train --data /tmp/push-40k --model regressor
       --config regressor --out /tmp/reg.safetensors --force
     """
+    from skillplan._paths import TRAINING_DIR
     from skillplan.cli.common import seed_everything
-    from skillplan.io import atomic_write_json
     from skillplan.skills.checkpoint import card_path, save_model
     from skillplan.skills.dataset import read_manifest
     from skillplan.skills.models import ModelSpec
     from skillplan.skills.train import load_config
     from skillplan.skills.train import train as run_train
 
-    if model == "regressor" and components == 2:
-        components = 1  # the default K applies to MDNs only
+    if components is None:
+        components = 1 if model == "regressor" else 3
+    if config is None:  # the shipped config of the architecture, where there is one
+        name = "regressor" if model == "regressor" else f"mdn{components}"
+        config = name if (TRAINING_DIR / f"{name}.toml").is_file() else None
     options, train_config = load_config(config)
     spec = ModelSpec(kind=model, components=components, **options)
     dev = check_device(device)
@@ -83,8 +102,7 @@ def train(
     for path in (out, card_path(out)):
         if path.exists() and not force:
             raise ValueError(f"{path} exists; pass --force to overwrite it")
-    if out.is_dir():
-        raise ValueError(f"--out {out} is a directory")
+    check_outputs({"--out": out, "the card of --out": card_path(out), "--json": json_path})
     manifest = read_manifest(data)
     seed_everything(seed)
     trained, report = run_train(data, spec, train_config, seed=seed, device=dev, progress=progress)
@@ -94,8 +112,6 @@ def train(
         + f" --out {out} --seed {seed}"
     )
     report["commands"] = {"collect": _collect_command(manifest, data), "train": command}
-    save_model(trained, out)
     report["checkpoint"] = str(out)
     report["card"] = str(card_path(out))
-    atomic_write_json(card_path(out), report)
-    emit(report, json_path)
+    emit(save_model(trained, out, report), json_path)

@@ -30,7 +30,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +39,7 @@ import numpy as np
 import trimesh
 
 from skillplan._paths import OBJECTS_DIR
+from skillplan._schema import Field, parse_table, read_toml, typed
 from skillplan.io import atomic_write_bytes
 
 __all__ = [
@@ -145,66 +145,37 @@ def shipped_object(name: str) -> Path:
     raise ValueError(f"unknown object {name!r}; shipped objects: {known}")
 
 
-_OBJECT_KEYS = {
-    "mesh": str,
-    "name": str,
-    "mass": float,
-    "density": float,
-    "friction": float,
-    "restitution": float,
-    "scale": float,
-    "com": list,
-    "pose_threshold": float,
-    "poses": dict,
-}
-
-
 _SCALAR_KEYS = ("mass", "density", "friction", "restitution", "scale", "pose_threshold")
-
-
-def _number(where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{where} must be a number, got {value!r}")
-    return float(value)
-
-
-def _vector(where: str, value: Any) -> tuple[float, float, float]:
-    if not isinstance(value, list) or len(value) != 3:
-        raise ValueError(f"{where} must be a list of 3 numbers, got {value!r}")
-    x, y, z = (_number(where, v) for v in value)
-    return x, y, z
+_OBJECT_SCHEMA = {
+    "mesh": Field(str),
+    "name": Field(str, required=False),
+    "mass": Field(float, required=False, low=0.0, high=1e3),
+    "density": Field(float, required=False, low=0.0, high=1e5),
+    "friction": Field(float, required=False, low=0.0, high=10.0),
+    "restitution": Field(float, required=False, low=0.0, high=1.0),
+    "scale": Field(float, required=False, low=0.0, high=1e3),
+    "com": Field(list, required=False, low=-MAX_EXTENT, high=MAX_EXTENT, length=3),
+    "pose_threshold": Field(float, required=False, low=0.0, high=1.0),
+    "poses": Field(dict, required=False),
+}
+_DOWN = Field(list, low=-1e6, high=1e6, length=3)
 
 
 def _object_from_toml(path: Path) -> ObjectSpec:
+    data = read_toml(path, "object")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ValueError(f"object {path}: not valid TOML: {err}") from err
-    unknown = sorted(set(data) - set(_OBJECT_KEYS))
-    if unknown:
-        raise ValueError(f"object {path}: unknown keys {unknown}")
-    if not isinstance(data.get("mesh"), str):
-        raise ValueError(f'object {path}: mesh must name the mesh file, e.g. mesh = "mug.obj"')
-    mesh = path.parent / data["mesh"]
-    if mesh.suffix.lower() not in MESH_SUFFIXES:
-        raise ValueError(f"object {path}: mesh must be one of {', '.join(MESH_SUFFIXES)} files")
-    values: dict[str, Any] = {}
-    for key in _SCALAR_KEYS:
-        if key in data:
-            values[key] = _number(f"object {path}: {key}", data[key])
-    if "com" in data:
-        values["com"] = _vector(f"object {path}: com", data["com"])
-    poses = data.get("poses", {})
-    if not isinstance(poses, dict):
-        raise ValueError(f"object {path}: [poses] must be a table of name = [x, y, z]")
-    values["poses"] = tuple(
-        (name, _vector(f"object {path}: poses.{name}", down)) for name, down in poses.items()
-    )
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"object {path}: name must be a non-empty string")
-    try:
-        return ObjectSpec(name=name, mesh=mesh, source=path, **values)
+        data = parse_table("", data, _OBJECT_SCHEMA)
+        mesh = path.parent / data["mesh"]
+        if mesh.suffix.lower() not in MESH_SUFFIXES:
+            raise ValueError(f"mesh must be one of {', '.join(MESH_SUFFIXES)} files")
+        values: dict[str, Any] = {k: data[k] for k in _SCALAR_KEYS if k in data}
+        if "com" in data:
+            values["com"] = tuple(data["com"])
+        values["poses"] = tuple(
+            (name, tuple(typed(f"[poses] {name}", down, _DOWN)))
+            for name, down in data.get("poses", {}).items()
+        )
+        return ObjectSpec(name=data.get("name", path.stem), mesh=mesh, source=path, **values)
     except ValueError as err:
         raise ValueError(f"object {path}: {err}") from err
 

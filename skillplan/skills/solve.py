@@ -10,7 +10,6 @@ or a figure needs (:class:`SolveResult`).
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
@@ -23,8 +22,9 @@ import torch
 from torch import Tensor
 
 from skillplan._paths import MODELS_DIR
+from skillplan._schema import read_json
 from skillplan.skills.cabinet import CabinetScene, load_scene
-from skillplan.skills.checkpoint import card_path, load_model
+from skillplan.skills.checkpoint import card_path, load_model, read_card
 from skillplan.skills.execute import Execution, Replanner, execute_plan
 from skillplan.skills.goals import GoalSet, generate_goal
 from skillplan.skills.object_geometry import ObjectGeometry
@@ -32,9 +32,21 @@ from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.scene import SceneConfig
 
-__all__ = ["DEFAULT_MODEL", "Setup", "SolveResult", "check_model_object", "prepare", "solve"]
+__all__ = [
+    "DEFAULT_MODEL",
+    "Setup",
+    "SolveResult",
+    "check_model_object",
+    "prepare",
+    "shipped_model",
+    "solve",
+]
 
 DEFAULT_MODEL = MODELS_DIR / "push-mdn3.safetensors"
+MAX_EXECUTIONS = 10_000
+"""Most PyBullet executions of a plan: the report and the recording keep every
+executed trajectory, and each takes about 0.1-0.3 s of simulation (an hour at the
+bound; the paper's success rates use 50)."""
 
 
 @dataclass
@@ -58,11 +70,8 @@ def check_model_object(checkpoint: Path, geometry: ObjectGeometry) -> dict[str, 
             its object's identity differs from that of the scene's mesh file.
     """
     path = card_path(checkpoint)
-    try:
-        card = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ValueError(f"model card {path} cannot be read: {err}") from err
-    obj = card.get("object") if isinstance(card, dict) else None
+    card = read_card(checkpoint)
+    obj = card.get("object")
     if not isinstance(obj, dict) or not isinstance(obj.get("mesh_sha256"), str):
         raise ValueError(f"model card {path} does not say which object the model was trained on")
     same_mesh = obj["mesh_sha256"] == geometry.digest
@@ -80,6 +89,25 @@ def check_model_object(checkpoint: Path, geometry: ObjectGeometry) -> dict[str, 
             + (f"or retrain with the card's command: {retrain}" if retrain else "or retrain one")
         )
     return card
+
+
+def shipped_model(geometry: ObjectGeometry) -> Path:
+    """The shipped model (``data/models/*.safetensors``) whose card names ``geometry``'s object.
+
+    Raises:
+        ValueError: if no shipped model is for that object.
+    """
+    for card in sorted(MODELS_DIR.glob("*.json")):
+        obj = read_json(card, "model card").get("object", {})
+        if obj.get("mesh_sha256") == geometry.digest and obj.get("scale", 1.0) == (
+            geometry.spec.scale
+        ):
+            return card.with_suffix(".safetensors")
+    raise ValueError(
+        f"no shipped model is for object {geometry.name}: collect and train one "
+        "(skillplan collect --object ..., skillplan train --data DIR --out M.safetensors) "
+        "and pass --model M.safetensors"
+    )
 
 
 def _box_tensors(scene: CabinetScene) -> tuple[Tensor, Tensor]:
@@ -149,17 +177,19 @@ class Setup:
         return replan
 
 
-def prepare(scene: str | Path, model_path: str | Path = DEFAULT_MODEL) -> Setup:
+def prepare(scene: str | Path, model_path: str | Path | None = None) -> Setup:
     """Load the scene and the model (checking they share the object) and build the goal.
+
+    ``model_path`` defaults to the shipped model for the scene's object (:func:`shipped_model`).
 
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model.
     """
     cabinet = load_scene(scene)
     geometry = ObjectGeometry.load(cabinet.object)
-    model_path = Path(model_path)
-    card = check_model_object(model_path, geometry)
+    model_path = shipped_model(geometry) if model_path is None else Path(model_path)
     model = load_model(model_path, kind="mdn")
+    card = check_model_object(model_path, geometry)
     push_config = SceneConfig(object=cabinet.object)
     pushes = PushGeometry(geometry, push_config.sampling, push_config.pusher_radius)
     return Setup(
@@ -178,7 +208,7 @@ def prepare(scene: str | Path, model_path: str | Path = DEFAULT_MODEL) -> Setup:
 
 def solve(
     scene: str | Path = "cabinet-tall",
-    model_path: str | Path = DEFAULT_MODEL,
+    model_path: str | Path | None = None,
     config: PlannerConfig | None = None,
     *,
     execute: int = 0,
@@ -190,7 +220,8 @@ def solve(
 
     Args:
         scene: a scene name under ``data/scenes`` or a TOML path.
-        model_path: a push model checkpoint with its card.
+        model_path: a push model checkpoint with its card (default: the shipped model
+            for the scene's object).
         config: planner settings.
         execute: PyBullet executions of the plan (0: none).
         seed: seeds the planner (and, offset, the executions).
@@ -204,8 +235,8 @@ def solve(
     """
     start = time.perf_counter()
     config = config or PlannerConfig()
-    if not isinstance(execute, int) or execute < 0:
-        raise ValueError(f"execute must be a non-negative integer, got {execute!r}")
+    if not isinstance(execute, int) or not 0 <= execute <= MAX_EXECUTIONS:
+        raise ValueError(f"execute must be an integer in [0, {MAX_EXECUTIONS}], got {execute!r}")
     if replan and execute == 0:
         raise ValueError("replan re-plans during executions: it needs execute > 0")
     setup = prepare(scene, model_path)

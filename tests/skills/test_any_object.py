@@ -21,6 +21,7 @@ from skillplan._paths import SCENES_DIR
 from skillplan.skills.cabinet import load_scene
 from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.objects import load_mesh, load_object, mesh_identity, write_exact_obj
+from skillplan.skills.solve import DEFAULT_MODEL, shipped_model
 
 EXTENTS = (0.06, 0.09, 0.15)  # a carton (m)
 
@@ -114,7 +115,7 @@ BAD = {
     "com outside": "lies outside the object's hull",
     "unknown key": r"unknown keys \['colour'\]",
     "no such pose": "no stable pose has its down direction",
-    "negative mass": "mass must be positive",
+    "negative mass": "mass must",
     "wrong suffix": "give a mesh",
 }
 
@@ -201,8 +202,18 @@ def test_collect_train_and_solve_on_a_users_own_mesh(tmp_path):
     result = json.loads(out.read_text())
     assert result["num_steps"] == 1 and 0.0 <= result["executed_success_rate"] <= 1.0
     assert isinstance(result["accepted"], bool)
-    # the shipped bottle model refuses the carton scene, and the carton model a bottle scene
-    wrong = cli("solve", "--scene", str(scene), "--reduced", "--no-progress")
+    # the shipped bottle model refuses the carton scene, and the carton model a bottle scene;
+    # with no --model, no shipped model is for this carton
+    bottle_model = str(DEFAULT_MODEL)
+    wrong = cli("solve", "--scene", str(scene), "--model", bottle_model, "--no-progress")
     assert wrong.returncode == 2 and "is for another object" in wrong.stderr
+    wrong = cli("solve", "--scene", str(scene), "--reduced", "--no-progress")
+    assert wrong.returncode == 2 and "no shipped model is for object carton" in wrong.stderr
     wrong = cli("solve", "--scene", "cabinet-tall", "--model", str(model), "--no-progress")
     assert wrong.returncode == 2 and "is for another object" in wrong.stderr
+
+
+def test_solve_finds_the_shipped_model_for_the_scenes_object(tmp_path):
+    assert shipped_model(ObjectGeometry.load("bottle")) == DEFAULT_MODEL
+    with pytest.raises(ValueError, match="no shipped model is for object carton"):
+        shipped_model(ObjectGeometry.load(write_carton(tmp_path)))

@@ -41,7 +41,7 @@ def test_shipped_configs_parse():
 def test_config_errors_are_named(tmp_path: Path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[training]\nepochs = 5\nlearnin_rate = 0.1\n")
-    with pytest.raises(ValueError, match=r"unknown keys \['learnin_rate'\]"):
+    with pytest.raises(ValueError, match=r"toml: unknown \[training\] keys \[.learnin_rate.\]"):
         load_config(bad)
     bad.write_text("[optimiser]\nlr = 1\n")
     with pytest.raises(ValueError, match="unknown tables"):
@@ -111,7 +111,8 @@ def test_collect_then_train_through_the_cli(tmp_path: Path):
     )
     assert card["commands"]["train"].startswith(f"skillplan train --data {data} --model mdn")
     model = load_model(out, kind="mdn")
-    assert model.spec.components == 2
+    assert model.spec.components == 3  # the shipped architecture when --components is not given
+    assert "--components 3" in card["commands"]["train"]
     # the regressor through the same command
     reg = tmp_path / "reg.safetensors"
     args = ["train", "--data", str(data), "--model", "regressor", "--config", str(TINY)]
