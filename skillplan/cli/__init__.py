@@ -50,10 +50,16 @@ for _name, _group in (("plan", plan_app), ("bench", bench_app)):
 
 
 def main() -> None:
-    """Console entry point: ``ValueError`` -> one line on stderr, exit code 2."""
+    """Console entry point: ``ValueError`` -> one line on stderr, exit code 2; workers
+    that kept dying (:class:`~skillplan.backend.WorkerLostError`) -> one line, exit code 1."""
+    from skillplan.backend import WorkerLostError
+
     configure_threads()
     try:
         app()
     except ValueError as err:
         typer.echo(f"skillplan: error: {err}", err=True)
         sys.exit(2)
+    except WorkerLostError as err:
+        typer.echo(f"skillplan: error: {err}", err=True)
+        sys.exit(1)

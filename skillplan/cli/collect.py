@@ -23,7 +23,15 @@ def collect(
     out: Annotated[Path, typer.Option("--out", help="Dataset directory (created if missing).")],
     pushes: Annotated[int, typer.Option("--pushes", help="Number of simulated pushes.")],
     workers: Annotated[
-        int | None, typer.Option(help="Worker processes (default: all available cores).")
+        int | None,
+        typer.Option(help="Worker processes, or a local Ray runtime's CPUs (default: all cores)."),
+    ] = None,
+    backend: Annotated[
+        str, typer.Option(help="local: processes of this machine; ray: Ray tasks.")
+    ] = "local",
+    address: Annotated[
+        str | None,
+        typer.Option(help="Ray cluster to join (host:port or auto; default: start a local one)."),
     ] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue (or verify) the dataset already in --out.")
@@ -55,6 +63,8 @@ def collect(
       skillplan collect --out data/push-sample --pushes 300 --shard-size 25 --rerun pushes.rrd
 
       skillplan collect --out data/push-60k --pushes 60000 --shard-size 250 --focus 0.3333
+
+      skillplan collect --out data/push-100k --pushes 100000 --backend ray --address auto
     """
     from skillplan.skills.collect import CollectSpec
     from skillplan.skills.collect import collect as run_collect
@@ -69,7 +79,15 @@ def collect(
         shard_size=shard_size,
         scene=SceneConfig(pusher=pusher, sampling=PushSampling(focus=focus)),
     )
-    report = run_collect(out, spec, workers=workers, resume=resume, progress=progress)
+    report = run_collect(
+        out,
+        spec,
+        workers=workers,
+        resume=resume,
+        progress=progress,
+        backend=backend,
+        address=address,
+    )
     if rerun is not None:
         from skillplan.skills.record import record_pushes
 

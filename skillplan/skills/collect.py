@@ -4,13 +4,14 @@ Work is split into shards of ``shard_size`` pushes; shard ``k`` always holds
 pushes ``[k S, (k + 1) S)`` and push ``i`` is drawn from ``push_seed(seed, i)``,
 so the content of every shard is fixed by the dataset's identity alone. Worker
 processes (:func:`~skillplan.skills.simulate.run_jobs`: one PyBullet ``DIRECT``
-client each, reused for all their pushes) simulate whole shards; the parent
-writes each finished shard atomically and then rewrites the manifest
-atomically. A collection killed at any moment (even ``SIGKILL``) therefore
-leaves finished shards that are either listed in the manifest or, if the kill
-fell between the two renames, recognised on ``--resume`` by the fingerprint and
-index stored inside them; ``--resume`` recomputes only the missing shards, so
-nothing finished is lost and nothing is duplicated.
+client each, reused for all their pushes; local processes or Ray tasks) simulate
+whole shards and return their rows; the parent writes each finished shard
+atomically and then rewrites the manifest atomically. A collection killed at any
+moment (even ``SIGKILL``) therefore leaves finished shards that are either
+listed in the manifest or, if the kill fell between the two renames, recognised
+on ``--resume`` by the fingerprint and index stored inside them; ``--resume``
+recomputes only the missing shards, so nothing finished is lost and nothing is
+duplicated.
 
 A directory that holds a different dataset (another seed, scene, sim setting,
 size...), or anything that is not a dataset, is refused before anything is
@@ -24,6 +25,8 @@ import json
 import os
 import platform
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +36,7 @@ from numpy.typing import NDArray
 
 from skillplan import __version__
 from skillplan._validation import check_nonnegative_int, check_positive_int
+from skillplan.backend import check_backend, ray_runtime
 from skillplan.io import atomic_write_json
 from skillplan.skills.dataset import (
     COLUMNS,
@@ -250,28 +254,41 @@ def collect(
     workers: int | None = None,
     resume: bool = False,
     progress: bool = False,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Collect (or resume) a push dataset into ``out``; returns the JSON report.
+
+    The backend changes where shards are simulated, never what they hold: the
+    same spec gives byte-identical shards and manifest with either, and either
+    resumes a dataset the other began. With ``ray`` the workers return each
+    shard's rows and this process writes it (see :mod:`skillplan.backend`).
 
     Args:
         out: dataset directory (created if missing).
         spec: what to collect.
-        workers: worker processes (default: the available cores; 1 runs in-process).
+        workers: worker processes (default: the available cores; 1 runs in-process
+            locally); with ``ray``, the CPUs of the local runtime started when
+            ``address`` is ``None``.
         resume: continue a dataset already in ``out`` (or verify a complete one).
         progress: show a tqdm bar.
+        backend: ``local`` (processes of this machine) or ``ray``.
+        address: a running Ray cluster to join (``backend="ray"`` only).
 
     Returns:
         Report with ``pushes``, ``pushes_per_s`` (pushes simulated by this run per
-        second of its wall time), ``workers``, ``shards``, ``seed``, ``rows``,
+        second of its wall time, after ``backend_start_s`` starting or joining Ray),
+        ``workers`` (with Ray: the cluster's CPUs), ``backend``, ``shards``, ``seed``, ``rows``,
         ``computed_pushes``, ``resumed_shards``, outcome counts and the spec.
 
     Raises:
         DatasetError: ``out`` holds something else, or a corrupt shard (named).
-        ValueError: bad arguments.
+        ValueError: bad arguments, or a Ray cluster that cannot be reached.
+        WorkerLostError: a shard's worker died more than ``MAX_RETRIES`` times.
     """
-    from tqdm import tqdm
-
-    workers = _default_workers() if workers is None else check_positive_int("workers", workers)
+    check_backend(backend, address, workers)
+    if workers is not None:
+        check_positive_int("workers", workers)
     root = Path(out)
     fp = fingerprint(spec)
     done = _existing_shards(root, spec, fp, resume)
@@ -283,20 +300,17 @@ def collect(
     todo = [k for k in range(spec.num_shards) if k not in done]
     computed = sum(len(spec.shard_range(k)) for k in todo)
     start = time.perf_counter()
-    with tqdm(
-        total=spec.pushes, initial=spec.pushes - computed, unit="push", disable=not progress
-    ) as bar:
-        jobs = [spec.job(k) for k in todo]
-        for k, cols in run_jobs(spec.scene, jobs, min(workers, max(len(todo), 1))):
-            done[k] = _write_shard(root, k, cols, fp)
-            atomic_write_json(root / MANIFEST, _manifest(spec, fp, done))
-            bar.update(len(spec.shard_range(k)))
-    elapsed = time.perf_counter() - start
+    with _workers(backend, workers, address, bool(todo)) as workers:
+        started = time.perf_counter()
+        _simulate_into(root, spec, fp, done, todo, workers, backend, progress)
+    elapsed = time.perf_counter() - started
     summary = verify_dataset(root)
     return {
         "pushes": spec.pushes,
         "pushes_per_s": computed / elapsed if computed else 0.0,
+        "backend_start_s": started - start,
         "workers": workers,
+        "backend": backend,
         "shards": summary["shards"],
         "rows": summary["rows"],
         "seed": spec.seed,
@@ -309,6 +323,40 @@ def collect(
         **_outcomes(root),
         "config": asdict(spec),
     }
+
+
+@contextmanager
+def _workers(backend: str, workers: int | None, address: str | None, needed: bool) -> Iterator[int]:
+    """The number of workers, with a Ray runtime connected for the block if needed."""
+    if backend == "ray" and needed:
+        with ray_runtime(workers, address) as cpus:
+            yield cpus
+    else:
+        yield _default_workers() if workers is None else workers
+
+
+def _simulate_into(
+    root: Path,
+    spec: CollectSpec,
+    fp: str,
+    done: dict[int, dict],
+    todo: list[int],
+    workers: int,
+    backend: str,
+    progress: bool,
+) -> None:
+    """Simulate shards ``todo``, writing each (then the manifest) as it arrives."""
+    from tqdm import tqdm
+
+    computed = sum(len(spec.shard_range(k)) for k in todo)
+    with tqdm(
+        total=spec.pushes, initial=spec.pushes - computed, unit="push", disable=not progress
+    ) as bar:
+        jobs = [spec.job(k) for k in todo]
+        for k, cols in run_jobs(spec.scene, jobs, min(workers, max(len(todo), 1)), backend):
+            done[k] = _write_shard(root, k, cols, fp)
+            atomic_write_json(root / MANIFEST, _manifest(spec, fp, done))
+            bar.update(len(spec.shard_range(k)))
 
 
 def _outcomes(root: Path) -> dict[str, Any]:

@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,13 +24,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from skillplan.backend import MAX_RETRIES, WorkerLostError, ray_map
 from skillplan.skills._poses import to_object_frame_batch
 from skillplan.skills.dataset import COLUMNS, DatasetError, read_manifest, read_shard
 from skillplan.skills.noop import sample_noops
 from skillplan.skills.sampling import sample_push
 from skillplan.skills.scene import PushScene, SceneConfig
 
-__all__ = ["GENERATOR", "Job", "replay", "run_jobs", "simulate_bare", "simulate_pushes"]
+__all__ = [
+    "GENERATOR",
+    "Job",
+    "replay",
+    "run_jobs",
+    "simulate_bare",
+    "simulate_job",
+    "simulate_pushes",
+]
 
 GENERATOR = "skillplan-push/1"
 """Version of the row generator (sampling, simulation, no-ops), part of every dataset's
@@ -131,19 +141,54 @@ def _run_job(job: Job) -> tuple[int, dict[str, NDArray]]:
     return job.key, simulate_pushes(_WORKER["scene"], job.indices, job.seeds, job.noops)
 
 
+def simulate_job(config: SceneConfig, job: Job) -> tuple[int, dict[str, NDArray]]:
+    """One job in a long-lived worker process (a Ray task): the scene is built on the
+    process's first job of ``config`` and reused for its later ones."""
+    if _WORKER.get("config") != config:
+        if "scene" in _WORKER:
+            _WORKER["scene"].close()
+        _WORKER["scene"], _WORKER["config"] = PushScene(config), config
+    return _run_job(job)
+
+
 def run_jobs(
-    config: SceneConfig, jobs: Sequence[Job], workers: int
+    config: SceneConfig, jobs: Sequence[Job], workers: int, backend: str = "local"
 ) -> Iterator[tuple[int, dict[str, NDArray]]]:
     """Simulate ``jobs``, yielding ``(job.key, rows)`` as they finish (in any order).
 
-    ``workers == 1`` runs in this process; otherwise a pool of ``workers``
-    processes (forked where the platform allows, else spawned).
+    ``backend="ray"`` runs them as Ray tasks on the connected cluster
+    (:func:`skillplan.backend.ray_map`). Locally, ``workers == 1`` runs them in
+    this process; otherwise in a pool of ``workers`` processes (forked where the
+    platform allows, else spawned). A worker process that dies (killed, out of
+    memory) breaks its pool: a new pool redoes the unfinished jobs, at most
+    :data:`~skillplan.backend.MAX_RETRIES` times, then :class:`WorkerLostError`.
     """
+    if backend == "ray":
+        yield from ray_map(simulate_job, [(config, job) for job in jobs])
+        return
     if workers == 1:
         with PushScene(config) as scene:
             for job in jobs:
                 yield job.key, simulate_pushes(scene, job.indices, job.seeds, job.noops)
         return
+    todo = {job.key: job for job in jobs}
+    for _ in range(MAX_RETRIES + 1):
+        try:
+            for key, rows in _run_pool(config, list(todo.values()), workers):
+                del todo[key]
+                yield key, rows
+            return
+        except BrokenProcessPool:
+            continue  # a worker died: a new pool redoes what is left
+    raise WorkerLostError(
+        f"collection workers died {MAX_RETRIES + 1} times (killed, or out of memory?); "
+        "the finished shards are kept: rerun with --resume to continue"
+    )
+
+
+def _run_pool(
+    config: SceneConfig, jobs: Sequence[Job], workers: int
+) -> Iterator[tuple[int, dict[str, NDArray]]]:
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
     pool = ProcessPoolExecutor(
         max_workers=workers,

@@ -1,0 +1,127 @@
+"""The Ray backend on a local 2-CPU cluster: shards bit-identical to the local backend's,
+resume across backends, a worker SIGKILLed mid-shard costs nothing, sweeps fan out."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'skillplan[ray]')")
+
+from skillplan.backend import check_backend, ray_runtime  # noqa: E402
+from skillplan.skills.collect import CollectSpec, collect  # noqa: E402
+from skillplan.skills.dataset import MANIFEST, read_manifest  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
+    """One local Ray runtime with 2 CPUs for the module (its HOME files in a temp dir)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("HOME", str(tmp_path_factory.mktemp("ray-home")))
+        with ray_runtime(workers=2) as cpus:
+            yield cpus
+
+
+def digests(root: Path) -> dict[str, str]:
+    """sha256 of every file of a dataset directory."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.iterdir())}
+
+
+def _parent(pid: int) -> int:
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat.rsplit(")", 1)[1].split()[1])
+
+
+def descendants_titled(title: bytes) -> list[int]:
+    """PIDs of this process's descendants whose process title starts with ``title``."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            if not (proc / "cmdline").read_bytes().startswith(title):
+                continue
+            pid = int(proc.name)
+            while pid > 1 and pid != os.getpid():
+                pid = _parent(pid)
+        except (OSError, ValueError):
+            continue
+        if pid == os.getpid():
+            found.append(int(proc.name))
+    return found
+
+
+def test_same_seed_gives_identical_shards_and_resume_crosses_backends(cluster: int, tmp_path: Path):
+    spec = CollectSpec(pushes=40, seed=7, shard_size=10)
+    local, distributed = tmp_path / "local", tmp_path / "ray"
+    collect(local, spec, workers=2)
+    report = collect(distributed, spec, backend="ray")
+    assert report["backend"] == "ray" and report["workers"] == cluster == 2
+    assert digests(distributed) == digests(local)  # every shard and the manifest
+    assert len(digests(local)) == 1 + spec.num_shards
+    # begun on one backend, finished on the other: the same bytes
+    for first, then in (("ray", "local"), ("local", "ray")):
+        out = tmp_path / f"partial-{first}"
+        collect(out, spec, backend=first, **({"workers": 1} if first == "local" else {}))
+        for name in ("shard-00001.npz", "shard-00003.npz"):
+            (out / name).unlink()
+        resumed = collect(out, spec, backend=then, resume=True)
+        assert resumed["resumed_shards"] == 2 and resumed["computed_pushes"] == 20
+        assert digests(out) == digests(local)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_worker_killed_mid_shard_still_gives_the_identical_dataset(cluster: int, tmp_path: Path):
+    spec = CollectSpec(pushes=60, seed=8, shard_size=10)
+    reference = tmp_path / "reference"
+    collect(reference, spec, workers=1)
+    killed: list[int] = []
+    stop = threading.Event()
+
+    def kill_first_busy_worker() -> None:  # a worker process while it runs a shard
+        while not stop.is_set() and not killed:
+            for pid in descendants_titled(b"ray::simulate_job"):
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                break
+            time.sleep(0.005)
+
+    killer = threading.Thread(target=kill_first_busy_worker)
+    killer.start()
+    try:
+        report = collect(tmp_path / "ray", spec, backend="ray")
+    finally:
+        stop.set()
+        killer.join()
+    assert len(killed) == 1, "no worker was seen running a shard"
+    assert report["shards"] == spec.num_shards and report["rows"] == 60 * 6
+    assert digests(tmp_path / "ray") == digests(reference)
+    assert read_manifest(tmp_path / "ray")["complete"]
+
+
+def test_bad_backend_arguments_are_refused_before_anything_is_written(tmp_path: Path):
+    out = tmp_path / "ds"
+    spec = CollectSpec(pushes=2, shard_size=2)
+    cases = {
+        "unknown backend 'dask'": {"backend": "dask"},
+        "use it with --backend ray": {"address": "localhost:6379"},
+        "no Ray head node answers": {"backend": "ray", "address": "127.0.0.1:1"},
+        "expected host:port or auto": {"backend": "ray", "address": "nowhere"},
+        "a cluster at --address has its own": {
+            "backend": "ray",
+            "address": "127.0.0.1:1",
+            "workers": 2,
+        },
+    }
+    for message, kwargs in cases.items():
+        with pytest.raises(ValueError, match=message):
+            collect(out, spec, **kwargs)  # type: ignore[arg-type]
+    assert not out.exists() and not (tmp_path / MANIFEST).exists()
+    assert check_backend("ray") == "ray"
