@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from skillplan.backend import check_backend, ray_map, ray_runtime
 from skillplan.reproduce_rows import (
     arm_rows,
     ball_rows,
@@ -239,6 +240,57 @@ def _select(runs: list[Run], only: Sequence[str]) -> list[Run]:
     return [r for r in runs if r.experiment in only or r.name in only]
 
 
+_RUN_ERRORS = (ValueError, RuntimeError, OSError, KeyError)
+Outcome = tuple[Report, str | None, float]
+"""A run's report (empty if it failed), its error (``"Type: message"``) and wall time."""
+
+
+def _attempt(run: Run, seed: int) -> Outcome:
+    """Seed the global RNGs as the CLI does, then execute the run."""
+    _seed_all(seed)
+    t0 = time.perf_counter()
+    try:
+        report, error = run.execute(seed), None
+    except _RUN_ERRORS as err:
+        report, error = {}, f"{type(err).__name__}: {err}"
+    return report, error, time.perf_counter() - t0
+
+
+def attempt_by_name(quick: bool, model: Path | None, name: str, seed: int) -> tuple[str, Outcome]:
+    """:func:`_attempt` of the run called ``name``, rebuilt here: a Ray task's body."""
+    (run,) = [r for r in plan_runs(quick, model) if r.name == name]
+    return name, _attempt(run, seed)
+
+
+def _outcomes(
+    runs: list[Run],
+    quick: bool,
+    model: Path | None,
+    seed: int,
+    backend: str,
+    workers: int | None,
+    address: str | None,
+    progress: bool,
+) -> dict[str, Outcome]:
+    """Every run's outcome, in this process one after another or as Ray tasks."""
+    bar = tqdm(total=len(runs), desc="reproduce", unit="run", disable=not progress)
+    outcomes: dict[str, Outcome] = {}
+    if backend == "ray":
+        with ray_runtime(workers, address):
+            args = [(quick, model, run.name, seed) for run in runs]
+            for name, outcome in ray_map(attempt_by_name, args):
+                outcomes[name] = outcome
+                bar.set_postfix_str(name)
+                bar.update()
+    else:
+        for run in runs:
+            bar.set_postfix_str(run.name)
+            outcomes[run.name] = _attempt(run, seed)
+            bar.update()
+    bar.close()
+    return outcomes
+
+
 def reproduce(
     *,
     quick: bool = False,
@@ -246,34 +298,39 @@ def reproduce(
     model: Path | None = None,
     seed: int = 0,
     progress: bool = False,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
 ) -> Report:
     """Run the experiments (all, or those named in ``only``) and collect the table.
 
     A run that raises is recorded (its rows say ``error: ...``) and the others go on;
     bad arguments (an unknown name in ``only``) raise ``ValueError`` before anything runs.
+    ``backend="ray"`` runs the runs as Ray tasks (a local runtime of ``workers`` CPUs,
+    or the cluster at ``address``); each run is seeded as here, so the table is the same.
 
     Returns:
         ``{"rows": [Row as dict], "runs": [{name, command, seed, wall_time_s, error}],
         "failed", "quick", "seed", "only", "model", "wall_time_s"}``.
     """
+    check_backend(backend, address, workers)
     start = time.perf_counter()
     runs = _select(plan_runs(quick, model), only)
     rows: list[Row] = []
     records: list[dict[str, Any]] = []
     reports: dict[str, Report] = {}
-    bar = tqdm(runs, desc="reproduce", unit="run", disable=not progress)
-    for run in bar:
-        bar.set_postfix_str(run.name)
-        _seed_all(seed)
-        t0 = time.perf_counter()
-        error = None
-        try:
-            report = run.execute(seed)
-            new = run.rows(report)
-            reports[run.name] = report
-        except (ValueError, RuntimeError, OSError, KeyError) as err:
-            error = f"{type(err).__name__}: {err}"
-            new = [Row(run.experiment, run.name, "(run failed)", "", "", f"error: {err}", {})]
+    outcomes = _outcomes(runs, quick, model, seed, backend, workers, address, progress)
+    for run in runs:
+        report, error, wall_time = outcomes[run.name]
+        if error is None:
+            try:
+                new = run.rows(report)
+                reports[run.name] = report
+            except _RUN_ERRORS as err:
+                error = f"{type(err).__name__}: {err}"
+        if error is not None:
+            message = error.split(": ", 1)[-1]
+            new = [Row(run.experiment, run.name, "(run failed)", "", "", f"error: {message}", {})]
         for row in new:
             row.run, row.command, row.seed = run.name, run.command(seed), seed
         rows += new
@@ -282,11 +339,10 @@ def reproduce(
                 "name": run.name,
                 "command": run.command(seed),
                 "seed": seed,
-                "wall_time_s": time.perf_counter() - t0,
+                "wall_time_s": wall_time,
                 "error": error,
             }
         )
-    bar.close()
     for needed, summary in SUMMARIES.items():
         if set(needed) <= reports.keys():
             extra = summary(reports)
@@ -301,6 +357,7 @@ def reproduce(
         "runs": records,
         "failed": [r["name"] for r in records if r["error"]],
         "quick": quick,
+        "backend": backend,
         "seed": seed,
         "only": list(only),
         "model": None if model is None else str(model),

@@ -6,16 +6,21 @@ from __future__ import annotations
 import hashlib
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'skillplan[ray]')")
 
+import skillplan.cli.reproduce  # noqa: E402, F401 - registers the command on the app
 from skillplan.backend import check_backend, ray_runtime  # noqa: E402
+from skillplan.cli import app  # noqa: E402
 from skillplan.skills.collect import CollectSpec, collect  # noqa: E402
 from skillplan.skills.dataset import MANIFEST, read_manifest  # noqa: E402
 
@@ -125,3 +130,31 @@ def test_bad_backend_arguments_are_refused_before_anything_is_written(tmp_path: 
             collect(out, spec, **kwargs)  # type: ignore[arg-type]
     assert not out.exists() and not (tmp_path / MANIFEST).exists()
     assert check_backend("ray") == "ray"
+
+
+def reproduce_table(*args: str) -> str:
+    """The table ``skillplan reproduce ARGS`` prints (without its wall-time footer)."""
+    result = CliRunner().invoke(app, ["reproduce", "--no-progress", *args])
+    table, _, footer = result.stdout.rpartition("\n\n")
+    assert result.exit_code == 0 and "runs, seed" in footer, result.output
+    return table
+
+
+def test_reproduce_on_ray_prints_the_local_table(cluster: int):
+    subset = ["--quick", "--only", "dubins/uniform", "--only", "ball/kl", "--only", "e3"]
+    local = reproduce_table(*subset, "--seed", "3")
+    assert reproduce_table(*subset, "--seed", "3", "--backend", "ray") == local
+    assert "| dubins |" in local and "| ball |" in local and local.count("| e3 |") == 4
+
+
+@pytest.mark.slow
+def test_quick_reproduction_on_ray_prints_the_local_table(tmp_path: Path):
+    """The whole ``reproduce --quick``, as two CLI processes (the second starts Ray)."""
+
+    def table(*args: str) -> str:
+        cmd = [sys.executable, "-m", "skillplan.cli", "reproduce", "--quick", "--no-progress"]
+        done = subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=1800)
+        assert done.returncode == 0, done.stderr
+        return done.stdout.rpartition("\n\n")[0]
+
+    assert table("--backend", "ray", "--workers", "2") == table()

@@ -28,6 +28,17 @@ def reproduce(
         typer.Option(help="Push model for the E.3 rows and the solves (default: the shipped one)."),
     ] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar over the runs.")] = True,
+    backend: Annotated[
+        str, typer.Option(help="local: one run after another here; ray: runs as Ray tasks.")
+    ] = "local",
+    workers: Annotated[
+        int | None,
+        typer.Option(help="CPUs of the local Ray runtime (--backend ray; default: all cores)."),
+    ] = None,
+    address: Annotated[
+        str | None,
+        typer.Option(help="Ray cluster to join (host:port or auto; default: start a local one)."),
+    ] = None,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -48,12 +59,23 @@ def reproduce(
       skillplan reproduce --only dubins/gmm-M --only e3 --seed 1
 
       skillplan reproduce --json reproduce-paper.json
+
+      skillplan reproduce --backend ray --address auto --json reproduce-paper.json
     """
     from skillplan.io import atomic_write_json
     from skillplan.reproduce import markdown_table
     from skillplan.reproduce import reproduce as run_reproduce
 
-    report = run_reproduce(quick=quick, only=only or (), model=model, seed=seed, progress=progress)
+    report = run_reproduce(
+        quick=quick,
+        only=only or (),
+        model=model,
+        seed=seed,
+        progress=progress,
+        backend=backend,
+        workers=workers,
+        address=address,
+    )
     if json_path is not None:
         atomic_write_json(json_path, report)
     typer.echo(markdown_table(report["rows"]))
