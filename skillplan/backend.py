@@ -24,7 +24,15 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
-__all__ = ["BACKENDS", "MAX_RETRIES", "WorkerLostError", "check_backend", "ray_map", "ray_runtime"]
+__all__ = [
+    "BACKENDS",
+    "MAX_RETRIES",
+    "WorkerLostError",
+    "check_backend",
+    "fan_out",
+    "ray_map",
+    "ray_runtime",
+]
 
 BACKENDS = ("local", "ray")
 MAX_RETRIES = 3
@@ -138,10 +146,46 @@ def ray_map(fn: Callable[..., T], args: Sequence[tuple[Any, ...]]) -> Iterator[T
                 raise (err.cause if isinstance(err.cause, Exception) else err) from None
             except lost as err:
                 raise WorkerLostError(
-                    f"a Ray worker died {MAX_RETRIES + 1} times running {fn.__name__} "
+                    f"a Ray worker died {MAX_RETRIES + 1} times running one task "
                     f"(killed, or out of memory?): {type(err).__name__}"
                 ) from None
             yield result
     finally:
         for ref in pending:
             ray.cancel(ref, force=True)
+
+
+def _indexed(fn: Callable[..., T], index: int, args: tuple[Any, ...]) -> tuple[int, T]:
+    return index, fn(*args)
+
+
+def fan_out(
+    fn: Callable[..., T],
+    args: Sequence[tuple[Any, ...]],
+    backend: str = "local",
+    *,
+    workers: int | None = None,
+    address: str | None = None,
+    tick: Callable[[], None] | None = None,
+) -> list[T]:
+    """``[fn(*a) for a in args]``: here one after another, or as Ray tasks.
+
+    The units must be independent (each a pure function of its arguments, seeds
+    included), so both backends return the same list in the same order. ``tick``
+    is called once per finished unit; ``fn`` must be a module-level function.
+    """
+    check_backend(backend, address, workers)
+    out: list[T] = []
+    if backend == "local":
+        for a in args:
+            out.append(fn(*a))
+            if tick is not None:
+                tick()
+        return out
+    found: dict[int, T] = {}
+    with ray_runtime(workers, address):
+        for index, value in ray_map(_indexed, [(fn, i, a) for i, a in enumerate(args)]):
+            found[index] = value
+            if tick is not None:
+                tick()
+    return [found[i] for i in range(len(args))]

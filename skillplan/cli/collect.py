@@ -8,6 +8,8 @@ from typing import Annotated
 import typer
 
 from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
     JsonOption,
     RerunOption,
     SeedOption,
@@ -26,13 +28,8 @@ def collect(
         int | None,
         typer.Option(help="Worker processes, or a local Ray runtime's CPUs (default: all cores)."),
     ] = None,
-    backend: Annotated[
-        str, typer.Option(help="local: processes of this machine; ray: Ray tasks.")
-    ] = "local",
-    address: Annotated[
-        str | None,
-        typer.Option(help="Ray cluster to join (host:port or auto; default: start a local one)."),
-    ] = None,
+    backend: BackendOption = "local",
+    address: AddressOption = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue (or verify) the dataset already in --out.")
     ] = False,

@@ -44,6 +44,17 @@ JsonOption = Annotated[
 RerunOption = Annotated[
     Path | None, typer.Option("--rerun", help="Write a Rerun recording (.rrd) here.")
 ]
+BackendOption = Annotated[
+    str, typer.Option(help="local: this process; ray: independent units as Ray tasks.")
+]
+WorkersOption = Annotated[
+    int | None,
+    typer.Option(help="CPUs of the local Ray runtime (--backend ray; default: all cores)."),
+]
+AddressOption = Annotated[
+    str | None,
+    typer.Option(help="Ray cluster to join (host:port or auto; default: start a local one)."),
+]
 FigureOption = Annotated[
     Path | None, typer.Option("--figure", help="Write a PNG figure here (matplotlib).")
 ]

@@ -7,11 +7,15 @@ from typing import Annotated
 
 import typer
 
+from skillplan.backend import check_backend
 from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
     DeviceOption,
     JsonOption,
     RerunOption,
     SeedOption,
+    WorkersOption,
     check_device,
     emit,
     plan_app,
@@ -57,6 +61,9 @@ def arm(
     ik_restarts: Annotated[int, typer.Option(help="IK attempts per goal sample.")] = 10,
     seed: SeedOption = 0,
     device: DeviceOption = "cpu",
+    backend: BackendOption = "local",
+    workers: WorkersOption = None,
+    address: AddressOption = None,
     json_path: JsonOption = None,
     rerun: RerunOption = None,
 ) -> None:
@@ -64,6 +71,7 @@ def arm(
 
     Examples:
         skillplan plan arm --object-poses 100 --trials 10 --json arm.json
+        skillplan plan arm --object-poses 100 --trials 10 --backend ray --address auto
         skillplan plan arm --object-poses 2 --trials 1 --seeding none --rerun arm.rrd
         skillplan plan arm --object-poses 1 --object-pose 0.6,0,0.019,0,0.7071068,0,0.7071068
     """
@@ -90,5 +98,14 @@ def arm(
         ik=replace(defaults.ik, restarts=ik_restarts),
     )
     seed_everything(seed)
-    report = task.run(config, seed=seed, rerun=None if rerun is None else str(rerun), progress=True)
+    check_backend(backend, address, workers)
+    report = task.run(
+        config,
+        seed=seed,
+        rerun=None if rerun is None else str(rerun),
+        progress=True,
+        backend=backend,
+        workers=workers,
+        address=address,
+    )
     emit(report, json_path)

@@ -6,12 +6,16 @@ from typing import Annotated
 
 import typer
 
+from skillplan.backend import check_backend
 from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
     DeviceOption,
     FigureOption,
     JsonOption,
     RerunOption,
     SeedOption,
+    WorkersOption,
     check_device,
     emit,
     plan_app,
@@ -49,6 +53,9 @@ def intercept(
         bool, typer.Option(help="Fast test settings (overrides the solver options).")
     ] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    backend: BackendOption = "local",
+    workers: WorkersOption = None,
+    address: AddressOption = None,
     seed: SeedOption = 0,
     device: DeviceOption = "cpu",
     json_path: JsonOption = None,
@@ -69,6 +76,8 @@ def intercept(
       skillplan plan intercept --rerun intercept.rrd
 
       skillplan plan intercept --seeds 10 --json intercept-seeds.json
+
+      skillplan plan intercept --seeds 10 --backend ray --workers 2
 
       skillplan plan intercept --iterations 1 --steps 70 --samples 100
 
@@ -97,10 +106,18 @@ def intercept(
             kl_far=kl_far,
             goal_space=goal_space,
         )
+    check_backend(backend, address, workers)
     if seeds == 1:
         report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)
     else:
         report = task.study(
-            config, range(seed, seed + seeds), progress=progress, rerun=rerun, figure=figure
+            config,
+            range(seed, seed + seeds),
+            progress=progress,
+            rerun=rerun,
+            figure=figure,
+            backend=backend,
+            workers=workers,
+            address=address,
         )
     emit(report, json_path)

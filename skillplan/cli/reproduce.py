@@ -7,7 +7,14 @@ from typing import Annotated
 
 import typer
 
-from skillplan.cli.common import JsonOption, SeedOption, app
+from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
+    JsonOption,
+    SeedOption,
+    WorkersOption,
+    app,
+)
 
 
 @app.command("reproduce")
@@ -28,17 +35,9 @@ def reproduce(
         typer.Option(help="Push model for the E.3 rows and the solves (default: the shipped one)."),
     ] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar over the runs.")] = True,
-    backend: Annotated[
-        str, typer.Option(help="local: one run after another here; ray: runs as Ray tasks.")
-    ] = "local",
-    workers: Annotated[
-        int | None,
-        typer.Option(help="CPUs of the local Ray runtime (--backend ray; default: all cores)."),
-    ] = None,
-    address: Annotated[
-        str | None,
-        typer.Option(help="Ray cluster to join (host:port or auto; default: start a local one)."),
-    ] = None,
+    backend: BackendOption = "local",
+    workers: WorkersOption = None,
+    address: AddressOption = None,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:

@@ -121,8 +121,7 @@ def solve(
     from skillplan.skills.solve import DEFAULT_MODEL
     from skillplan.skills.solve import solve as run_solve
 
-    if check_device(device).type != "cpu":
-        raise ValueError("skillplan solve runs on the CPU (the simulator and small batches)")
+    dev = check_device(device)
     if max_steps < 1:
         raise ValueError(f"--max-steps must be at least 1, got {max_steps}")
     if execute < 0:
@@ -155,6 +154,7 @@ def solve(
             seed=seed,
             progress=bars,
             replan=replan,
+            device=dev,
         )
     report = result.report
     if not report["reachable"]:

@@ -69,7 +69,9 @@ class PushDynamics(Dynamics):
 
     Args:
         model: ``sample(initial [..., 7], push [..., 14], generator) -> [..., 7]``
-            (a :mod:`skillplan.skills.models` network, float32).
+            (a :mod:`skillplan.skills.models` network, float32), on any device: the
+            particles stay on theirs (the CPU); only the network's inputs and draws
+            travel to the model's device.
         pushes: the push layout (object, push ranges, pusher radius).
     """
 
@@ -103,7 +105,12 @@ class PushDynamics(Dynamics):
     def sample_step(self, x: Tensor, u: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Draw each particle's pose after push ``u [..., 5]``; the robot then observes it."""
         _, _, push = self.layout(x, u)
-        pose = self.model.sample(x[..., :7].float(), push.float(), generator).to(x.dtype)
+        device = next(self.model.parameters()).device
+        if device != x.device and generator is not None:  # a generator of the model's device,
+            seed = int(torch.randint(2**62, (1,), generator=generator))  # drawn from this one
+            generator = torch.Generator(device).manual_seed(seed)
+        initial, push = x[..., :7].float().to(device), push.float().to(device)
+        pose = self.model.sample(initial, push, generator).to(x.device, x.dtype)
         quat = pose[..., 3:] / pose[..., 3:].norm(dim=-1, keepdim=True)
         pose = torch.cat([pose[..., :3], quat], -1)
         return torch.cat([pose, pose], -1)

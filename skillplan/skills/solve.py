@@ -143,8 +143,13 @@ class Setup:
         return replan
 
 
-def prepare(scene: str | Path, model_path: str | Path = DEFAULT_MODEL) -> Setup:
+def prepare(
+    scene: str | Path, model_path: str | Path = DEFAULT_MODEL, device: str | torch.device = "cpu"
+) -> Setup:
     """Load the scene and the model (checking they share the object) and build the goal.
+
+    The model is moved to ``device`` (where its samples are drawn); everything
+    else (particles, costs, goal, simulator) stays on the CPU.
 
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model.
@@ -153,7 +158,7 @@ def prepare(scene: str | Path, model_path: str | Path = DEFAULT_MODEL) -> Setup:
     cabinet = load_scene(scene, geometry)
     model_path = Path(model_path)
     card = check_model_object(model_path, geometry)
-    model = load_model(model_path, kind="mdn")
+    model = load_model(model_path, kind="mdn").to(device)
     push_config = SceneConfig()
     pushes = PushGeometry(geometry, push_config.sampling, push_config.pusher_radius)
     return Setup(
@@ -179,6 +184,7 @@ def solve(
     seed: int = 0,
     progress: Callable[[str, int], Callable[[], None]] | None = None,
     replan: bool = False,
+    device: str | torch.device = "cpu",
 ) -> SolveResult:
     """Plan pushes that put the scene's object in its cabinet; optionally execute them.
 
@@ -192,6 +198,8 @@ def solve(
             of work (CEM iterations, then executions).
         replan: execute closed loop, re-planning after each push
             (:func:`~skillplan.skills.execute.execute_plan`).
+        device: where the push model draws its samples (``cpu`` or ``cuda``); the
+            same seed gives the same plan on the same device.
 
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model, bad settings.
@@ -202,7 +210,7 @@ def solve(
         raise ValueError(f"execute must be a non-negative integer, got {execute!r}")
     if replan and execute == 0:
         raise ValueError("replan re-plans during executions: it needs execute > 0")
-    setup = prepare(scene, model_path)
+    setup = prepare(scene, model_path, device)
     cabinet, goal = setup.scene, setup.goal
     searches = config.max_steps + config.restarts  # at most
     tick = progress("plan", config.iterations * searches) if progress else None
@@ -233,6 +241,7 @@ def solve(
         "scene_file": None if cabinet.source is None else str(cabinet.source),
         "model": str(setup.model_path),
         "model_val_nll": setup.card.get("val_nll"),
+        "device": str(torch.device(device)),
         "seed": seed,
         "steps": plan.steps(),
         "num_steps": plan.num_steps,

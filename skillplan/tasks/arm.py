@@ -46,6 +46,8 @@ import torch
 from tqdm import tqdm
 
 from skillplan._validation import check_choice, check_positive_int
+from skillplan.backend import check_backend, fan_out
+from skillplan.distributions import PoseMixture
 from skillplan.tasks.arm_goal import (
     SUGAR_BOX_DIMS,
     Table,
@@ -168,8 +170,15 @@ def run(
     seed: int = 0,
     rerun: str | None = None,
     progress: bool = False,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Reachability study + planning over ``object_poses x trials`` (see the module doc).
+
+    The study runs here; the ``object_poses x trials`` plans are independent units
+    (:func:`plan_trial`, each seeded by its pose and trial), run one after another
+    or, with ``backend="ray"``, as Ray tasks, with the same results.
 
     Args:
         config: settings (default: the paper's).
@@ -181,6 +190,7 @@ def run(
         The report (keys in the module docstring, ``seed``, ``config``, per-pose details).
     """
     config = config or Config()
+    check_backend(backend, address, workers)
     start = time.perf_counter()
     robot = KukaIiwa()
     table = config.table
@@ -201,43 +211,61 @@ def run(
     )
     study_time = time.perf_counter() - start
     reachable = study.reachable_components  # [P, 6]
-    threshold = float(scipy.stats.chi2.ppf(config.reach_quantile, 6))
     q0 = torch.tensor(config.start_config, dtype=torch.float64)
     num_poses = positions.shape[0]
-    trials: list[list[dict[str, Any]]] = [[] for _ in range(num_poses)]
-    executed: list[torch.Tensor] = []
-    plan_times: list[float] = []
-    bar = tqdm(total=num_poses * config.trials, desc="planning (MPPI)", disable=not progress)
-    for trial in range(config.trials):
-        for i in range(num_poses):
-            goal = base.transformed(positions[i], quats[i])
-            plan_seed = (seed * 1_000_003 + trial * 10_007 + i) % 2**62
-            t0 = time.perf_counter()
-            plan, start_component = plan_reach(
-                robot, goal, q0, table, config.planner, plan_seed, reachable[i]
-            )
-            plan_times.append(time.perf_counter() - t0)
-            qs = execute(robot, q0, plan.actions)
-            d2 = component_distances(goal, robot.palm_pose(qs[-1]))
-            k = int(d2.argmin())
-            inside = d2 <= threshold
-            trials[i].append(
-                {
-                    "component": k,
-                    "mahalanobis_sq": float(d2[k]),
-                    "reached_reachable": bool((inside & reachable[i]).any()),
-                    "cost": plan.cost,
-                    "seed_component": start_component,
-                    "plan_time_s": plan_times[-1],
-                }
-            )
-            if trial == 0:
-                executed.append(qs)
-            bar.update()
+    units = [  # (trial, pose) in trial-major order; each plan is seeded by its own key
+        (robot, base.transformed(positions[i], quats[i]), q0, config, plan_seed, reachable[i])
+        for trial in range(config.trials)
+        for i in range(num_poses)
+        for plan_seed in [(seed * 1_000_003 + trial * 10_007 + i) % 2**62]
+    ]
+    bar = tqdm(total=len(units), desc="planning (MPPI)", disable=not progress)
+    done = fan_out(plan_trial, units, backend, workers=workers, address=address, tick=bar.update)
     bar.close()
+    trials: list[list[dict[str, Any]]] = [[] for _ in range(num_poses)]
+    for j, (result, _) in enumerate(done):
+        trials[j % num_poses].append(result)
+    executed = [qs for _, qs in done[:num_poses]]  # trial 0 of every pose
+    plan_times = [result["plan_time_s"] for result, _ in done]
     if rerun is not None:
         _record(rerun, config, robot, positions, quats, study, executed, trials)
     return _report(config, seed, positions, quats, study, trials, plan_times, study_time, start)
+
+
+def plan_trial(
+    robot: KukaIiwa,
+    goal: PoseMixture,
+    q0: torch.Tensor,
+    config: Config,
+    plan_seed: int,
+    reachable: torch.Tensor,
+) -> tuple[dict[str, Any], torch.Tensor]:
+    """One MPPI reach to ``goal`` from ``q0`` and its outcome (one unit of the study).
+
+    Args:
+        reachable: ``[6]`` the goal's components the study found reachable.
+
+    Returns:
+        The trial's record and the executed joint path ``[T + 1, 7]``.
+    """
+    t0 = time.perf_counter()
+    plan, start_component = plan_reach(
+        robot, goal, q0, config.table, config.planner, plan_seed, reachable
+    )
+    plan_time = time.perf_counter() - t0
+    qs = execute(robot, q0, plan.actions)
+    d2 = component_distances(goal, robot.palm_pose(qs[-1]))
+    k = int(d2.argmin())
+    inside = d2 <= float(scipy.stats.chi2.ppf(config.reach_quantile, 6))
+    record = {
+        "component": k,
+        "mahalanobis_sq": float(d2[k]),
+        "reached_reachable": bool((inside & reachable).any()),
+        "cost": plan.cost,
+        "seed_component": start_component,
+        "plan_time_s": plan_time,
+    }
+    return record, qs
 
 
 def _report(

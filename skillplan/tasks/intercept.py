@@ -80,6 +80,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from skillplan.backend import check_backend, fan_out
 from skillplan.tasks.intercept_config import Config, obstacle_violation
 from skillplan.tasks.intercept_loop import Episode, simulate
 
@@ -202,6 +203,14 @@ def benchmark(quick: bool = False) -> dict[str, Any]:
     }
 
 
+def seed_report(
+    config: Config, seed: int, rerun: str | Path | None, figure: str | Path | None
+) -> dict[str, Any]:
+    """One seed's run of a study, without the bulky per-step series."""
+    report = run(config, seed=seed, rerun=rerun, figure=figure)
+    return {k: v for k, v in report.items() if k not in _BULKY}
+
+
 def study(
     config: Config | None = None,
     seeds: Sequence[int] = range(10),
@@ -209,24 +218,33 @@ def study(
     progress: bool = False,
     rerun: str | Path | None = None,
     figure: str | Path | None = None,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Run the closed loop once per seed; count intercepts (the issue's 9-of-10 check).
 
-    ``rerun`` and ``figure`` record the first seed. Returns the counts, the
-    per-seed reports (without ``config``, ``distances``, ``horizons``) and the
-    config.
+    ``rerun`` and ``figure`` record the first seed (run in this process). The
+    seeds are independent runs: ``backend="ray"`` runs them as Ray tasks (see
+    :func:`skillplan.backend.fan_out`) with the same results. Returns the counts,
+    the per-seed reports (without ``config``, ``distances``, ``horizons``) and
+    the config.
     """
     config = Config() if config is None else config
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("study needs at least one seed")
+    check_backend(backend, address, workers)
+    bar = tqdm(total=len(seeds), desc="intercept seeds", disable=not progress)
     reports = []
-    for i, s in enumerate(tqdm(seeds, desc="intercept seeds", disable=not progress)):
-        first = i == 0
-        report = run(
-            config, seed=s, rerun=rerun if first else None, figure=figure if first else None
-        )
-        reports.append({k: v for k, v in report.items() if k not in _BULKY})
+    if rerun is not None or figure is not None:  # the recorded seed runs here, where its files go
+        reports.append(seed_report(config, seeds[0], rerun, figure))
+        bar.update()
+    rest = [(config, s, None, None) for s in seeds[len(reports) :]]
+    reports += fan_out(
+        seed_report, rest, backend, workers=workers, address=address, tick=bar.update
+    )
+    bar.close()
     hits = [r for r in reports if r["intercepted"]]
     return {
         "seeds": seeds,
