@@ -130,6 +130,17 @@ def test_bad_backend_arguments_are_refused_before_anything_is_written(tmp_path: 
             collect(out, spec, **kwargs)  # type: ignore[arg-type]
     assert not out.exists() and not (tmp_path / MANIFEST).exists()
     assert check_backend("ray") == "ray"
+    from skillplan.skills.solve import solve
+
+    with pytest.raises(ValueError, match="--replan.*--backend local only"):
+        solve(execute=2, replan=True, backend="ray")
+    for args in (["plan", "intercept", "--seeds", "2", "--backend", "dask"],
+                 ["reproduce", "--quick", "--address", "localhost:1"],
+                 ["solve", "--execute", "2", "--replan", "--backend", "ray"]):  # fmt: skip
+        done = subprocess.run(
+            [sys.executable, "-m", "skillplan.cli", *args], capture_output=True, text=True
+        )
+        assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
 
 
 def reproduce_table(*args: str) -> str:
@@ -158,3 +169,41 @@ def test_quick_reproduction_on_ray_prints_the_local_table(tmp_path: Path):
         return done.stdout.rpartition("\n\n")[0]
 
     assert table("--backend", "ray", "--workers", "2") == table()
+
+
+def without_timings(value: object) -> object:
+    """A report without its wall-clock figures (``*time*``, ``*per_s``), which vary."""
+    if isinstance(value, dict):
+        return {
+            k: without_timings(v)
+            for k, v in value.items()
+            if "time" not in k and not k.endswith("per_s")
+        }
+    if isinstance(value, list):
+        return [without_timings(v) for v in value]
+    return value
+
+
+def test_studies_on_ray_give_the_local_results(cluster: int):
+    """Seeds of the intercept study, poses x trials of the arm study, solve executions."""
+    from skillplan.skills.planner import PlannerConfig
+    from skillplan.skills.solve import DEFAULT_MODEL, solve
+    from skillplan.tasks import arm, intercept
+
+    config = intercept.Config.reduced()
+    local = intercept.study(config, range(4, 7))
+    assert local["seeds"] == [4, 5, 6] and len(local["runs"]) == 3
+    assert without_timings(intercept.study(config, range(4, 7), backend="ray")) == (
+        without_timings(local)
+    )
+    tiny = arm.Config.reduced()
+    tiny = arm.Config(object_poses=2, trials=2, samples=20, planner=tiny.planner, ik=tiny.ik)
+    local = arm.run(tiny, seed=3)
+    assert len(local["poses"]) == 2
+    assert without_timings(arm.run(tiny, seed=3, backend="ray")) == without_timings(local)
+    planner = PlannerConfig.reduced(1)
+    local = solve("cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2).report
+    distributed = solve(
+        "cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2, backend="ray"
+    ).report
+    assert local["executions"] == 7 and without_timings(distributed) == without_timings(local)

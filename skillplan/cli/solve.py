@@ -10,11 +10,14 @@ from typing import Annotated
 import typer
 
 from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
     DeviceOption,
     FigureOption,
     JsonOption,
     RerunOption,
     SeedOption,
+    WorkersOption,
     app,
     check_device,
     emit,
@@ -88,6 +91,9 @@ def solve(
     progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
     seed: SeedOption = 0,
     device: DeviceOption = "cpu",
+    backend: BackendOption = "local",
+    workers: WorkersOption = None,
+    address: AddressOption = None,
     json_path: JsonOption = None,
     rerun: RerunOption = None,
     figure: FigureOption = None,
@@ -116,6 +122,10 @@ def solve(
       skillplan solve --scene cabinet-dense --execute 50 --replan
 
       skillplan solve --loss kl --projection M --terminal fit --execute 50
+
+      skillplan solve --scene cabinet-dense --execute 500 --backend ray --workers 2
+
+      skillplan solve --device cuda --execute 50
     """
     from skillplan.skills.planner import PlannerConfig
     from skillplan.skills.solve import DEFAULT_MODEL
@@ -155,6 +165,9 @@ def solve(
             progress=bars,
             replan=replan,
             device=dev,
+            backend=backend,
+            workers=workers,
+            address=address,
         )
     report = result.report
     if not report["reachable"]:

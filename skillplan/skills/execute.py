@@ -27,13 +27,14 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor
 
+from skillplan.backend import fan_out
 from skillplan.skills._poses import to_object_frame
 from skillplan.skills.push_problem import perturb_poses
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.sampling import randomized_push
 from skillplan.skills.scene import PushScene, SceneConfig
 
-__all__ = ["Execution", "Replanner", "execute_plan"]
+__all__ = ["RUNS_PER_TASK", "Execution", "Replanner", "execute_plan", "execute_runs"]
 
 Replanner = Callable[[Tensor, Tensor, int], Tensor]
 """``(observed pose [7], rest of the plan [R, 5], seed) -> new rest [R', 5]``, ``R' <= R``."""
@@ -72,6 +73,9 @@ def execute_plan(
     seed: int = 0,
     progress: Callable[[], None] | None = None,
     replan: Replanner | None = None,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
 ) -> list[Execution]:
     """Execute ``theta [S, 5]`` ``runs`` times (module docstring).
 
@@ -87,19 +91,71 @@ def execute_plan(
             every push.
         progress: called after each execution.
         replan: closed loop (module docstring); ``None``: open loop.
+        backend: ``ray`` runs open-loop executions in batches of
+            :data:`RUNS_PER_TASK` as Ray tasks (each run is seeded by its index:
+            the same executions); closed loop draws the observations of all runs
+            from one stream and runs here only.
     """
+    if replan is not None and backend != "local":
+        raise ValueError("closed-loop executions (--replan) run with --backend local only")
     generator = torch.Generator().manual_seed(int(seed))
     mean = initial_mean.to(pushes.dtype)
     starts = perturb_poses(mean, pushes.com, runs, position_std, yaw_std, generator)
+    belief = (mean, position_std, yaw_std)
+    if backend == "local":
+        return execute_runs(
+            theta, pushes, config, obstacles, belief, contains, starts, range(runs), seed,
+            progress, None if replan is None else (replan, generator),
+        )  # fmt: skip
+    batches = [range(a, min(runs, a + RUNS_PER_TASK)) for a in range(0, runs, RUNS_PER_TASK)]
+    units = [
+        (theta, pushes, config, obstacles, belief, contains, starts[r.start : r.stop], r, seed)
+        for r in batches
+    ]
+    ticks = iter([len(r) for r in batches])
+
+    def tick() -> None:
+        for _ in range(next(ticks)):
+            if progress is not None:
+                progress()
+
+    parts = fan_out(execute_runs, units, backend, workers=workers, address=address, tick=tick)
+    return [execution for part in parts for execution in part]
+
+
+RUNS_PER_TASK = 5
+"""Executions per Ray task (each task builds one PyBullet scene for its runs)."""
+
+
+def execute_runs(
+    theta: Tensor,
+    pushes: PushGeometry,
+    config: SceneConfig,
+    obstacles: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    belief: tuple[Tensor, float, float],
+    contains: Callable[[Tensor], Tensor],
+    starts: Tensor,
+    run_ids: Sequence[int],
+    seed: int,
+    progress: Callable[[], None] | None = None,
+    closed_loop: tuple[Replanner, torch.Generator] | None = None,
+) -> list[Execution]:
+    """Executions ``run_ids`` of the plan from true initial poses ``starts [R, 7]``.
+
+    ``belief`` is ``(mean [7], position_std, yaw_std)``; ``closed_loop`` is the
+    replanner and the generator of the observation noise (``None``: open loop).
+    """
+    mean, position_std, yaw_std = belief
     out = []
     with PushScene(config, obstacles) as scene:
-        for run in range(runs):
-            pose = starts[run].numpy()
+        for run, start_pose in zip(run_ids, starts, strict=True):
+            pose = start_pose.numpy()
             poses, seg_starts, seg_ends, settled = [pose], [], [], True
             plan, step = theta.clone(), 0
             while step < plan.shape[0]:
                 anchor = mean if step == 0 else torch.from_numpy(pose)
-                if step > 0 and replan is not None:
+                if step > 0 and closed_loop is not None:
+                    replan, generator = closed_loop
                     anchor = perturb_poses(anchor, pushes.com, 1, position_std, yaw_std, generator)[
                         0
                     ]

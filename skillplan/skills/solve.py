@@ -23,6 +23,7 @@ import torch
 from torch import Tensor
 
 from skillplan._paths import MODELS_DIR
+from skillplan.backend import check_backend
 from skillplan.skills.bottle import BottleGeometry
 from skillplan.skills.cabinet import CabinetScene, load_scene
 from skillplan.skills.checkpoint import card_path, load_model
@@ -185,6 +186,9 @@ def solve(
     progress: Callable[[str, int], Callable[[], None]] | None = None,
     replan: bool = False,
     device: str | torch.device = "cpu",
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
 ) -> SolveResult:
     """Plan pushes that put the scene's object in its cabinet; optionally execute them.
 
@@ -200,6 +204,8 @@ def solve(
             (:func:`~skillplan.skills.execute.execute_plan`).
         device: where the push model draws its samples (``cpu`` or ``cuda``); the
             same seed gives the same plan on the same device.
+        backend, workers, address: ``ray`` runs the open-loop executions as Ray
+            tasks (same executions: each is seeded by its index).
 
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model, bad settings.
@@ -210,6 +216,9 @@ def solve(
         raise ValueError(f"execute must be a non-negative integer, got {execute!r}")
     if replan and execute == 0:
         raise ValueError("replan re-plans during executions: it needs execute > 0")
+    check_backend(backend, address, workers)
+    if replan and backend != "local":
+        raise ValueError("closed-loop executions (--replan) run with --backend local only")
     setup = prepare(scene, model_path, device)
     cabinet, goal = setup.scene, setup.goal
     searches = config.max_steps + config.restarts  # at most
@@ -235,6 +244,9 @@ def solve(
             seed=seed + 1,
             progress=tick,
             replan=setup.replanner(config) if replan else None,
+            backend=backend,
+            workers=workers,
+            address=address,
         )
     report: dict[str, Any] = {
         "scene": cabinet.name,
