@@ -323,6 +323,7 @@ def train(
         },
         "object": obj,
         "seed": seed,
+        "device": str(torch.device(device)),
         "training": asdict(config),
         "epochs_run": len(history),
         "best_epoch": best_epoch,
