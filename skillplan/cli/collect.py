@@ -97,14 +97,31 @@ def bench_collect(
     pushes: Annotated[int, typer.Option(help="Pushes per run.")] = 2000,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 2,
     pusher: Annotated[str, typer.Option(help="ee or kuka.")] = "ee",
+    backend: Annotated[
+        str,
+        typer.Option(
+            help="local: collector vs raw simulation; ray: local vs Ray backends, "
+            "1 .. --workers workers, interleaved."
+        ),
+    ] = "local",
+    repeats: Annotated[int, typer.Option(help="Rounds of the --backend ray comparison.")] = 3,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
-    """Collector pushes/s against a raw simulation of the same pushes.
+    """Collector pushes/s against a raw simulation, or the local against the Ray backend.
 
-    Example: skillplan bench collect --pushes 10000 --workers 2 --json bench-collect.json
+    Examples:
+
+      skillplan bench collect --pushes 10000 --workers 2 --json bench-collect.json
+
+      skillplan bench collect --backend ray --pushes 400 --workers 2 --repeats 3
     """
-    from skillplan.skills.collect import benchmark
+    from skillplan.backend import check_backend
+    from skillplan.skills.collect import benchmark, benchmark_backends
 
     seed_everything(seed)
-    emit(benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed), json_path)
+    if check_backend(backend) == "ray":
+        report = benchmark_backends(pushes, workers, repeats, pusher, seed)
+    else:
+        report = benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed)
+    emit(report, json_path)

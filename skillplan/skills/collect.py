@@ -57,7 +57,7 @@ from skillplan.skills.sampling import push_seed
 from skillplan.skills.scene import SceneConfig
 from skillplan.skills.simulate import GENERATOR, Job, run_jobs, simulate_bare
 
-__all__ = ["CollectSpec", "benchmark", "collect", "fingerprint"]
+__all__ = ["CollectSpec", "benchmark", "benchmark_backends", "collect", "fingerprint"]
 
 
 @dataclass(frozen=True)
@@ -451,3 +451,50 @@ def benchmark(
             "cpu_ratio": collect_cpu / raw_cpu,
         }
     return out
+
+
+def benchmark_backends(
+    pushes: int = 400, workers: int = 2, repeats: int = 3, pusher: str = "ee", seed: int = 0
+) -> dict[str, Any]:
+    """Collector pushes/s, local processes against Ray tasks, with 1 .. ``workers`` workers.
+
+    One run interleaves the settings (``repeats`` rounds of local-1, ray-1, local-2,
+    ray-2, ...), each collecting the same dataset into a fresh temporary directory;
+    the rates are medians over the rounds. Ray's rate excludes starting its local
+    runtime (``ray_start_s``, reported apart) but, like the local pool's, includes
+    starting the worker processes. Wall-clock figures: ``load_average`` says how
+    busy the machine was.
+
+    Returns:
+        ``{"runs": {"local-1": {"pushes_per_s": median, "all": [...]}, ...},
+        "ray_start_s", "load_average", the setting and ``seed``}``.
+    """
+    import tempfile
+
+    check_positive_int("repeats", repeats)
+    check_positive_int("workers", workers)
+    spec = CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))
+    settings = [(b, w) for w in range(1, workers + 1) for b in ("local", "ray")]
+    rates: dict[str, list[float]] = {f"{b}-{w}": [] for b, w in settings}
+    ray_start: list[float] = []
+    load_before = os.getloadavg() if hasattr(os, "getloadavg") else None
+    for _ in range(repeats):
+        for backend, w in settings:
+            with tempfile.TemporaryDirectory() as tmp:
+                report = collect(Path(tmp) / "dataset", spec, workers=w, backend=backend)
+            rates[f"{backend}-{w}"].append(report["pushes_per_s"])
+            if backend == "ray":
+                ray_start.append(report["backend_start_s"])
+    return {
+        "runs": {k: {"pushes_per_s": float(np.median(v)), "all": v} for k, v in rates.items()},
+        "ray_start_s": float(np.median(ray_start)),
+        "pushes": pushes,
+        "repeats": repeats,
+        "pusher": pusher,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "load_average": {
+            "before": load_before,
+            "after": os.getloadavg() if hasattr(os, "getloadavg") else None,
+        },
+        "seed": seed,
+    }
