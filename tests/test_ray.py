@@ -132,7 +132,7 @@ def test_bad_backend_arguments_are_refused_before_anything_is_written(tmp_path: 
     assert check_backend("ray") == "ray"
     from skillplan.skills.solve import solve
 
-    with pytest.raises(ValueError, match="--replan.*--backend local only"):
+    with pytest.raises(ValueError, match=r"--replan\) run with --backend local only"):
         solve(execute=2, replan=True, backend="ray")
     for args in (["plan", "intercept", "--seeds", "2", "--backend", "dask"],
                  ["reproduce", "--quick", "--address", "localhost:1"],
@@ -207,3 +207,26 @@ def test_studies_on_ray_give_the_local_results(cluster: int):
         "cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2, backend="ray"
     ).report
     assert local["executions"] == 7 and without_timings(distributed) == without_timings(local)
+
+
+def test_cli_collect_on_ray_then_resume_locally(tmp_path: Path):
+    """The command end to end: its own local Ray runtime, then the local backend verifies."""
+    local, distributed = tmp_path / "local", tmp_path / "ray"
+    args = ["collect", "--pushes", "10", "--shard-size", "5", "--seed", "3", "--no-progress"]
+    for out, extra in ((local, ["--workers", "1"]), (distributed, ["--backend", "ray"])):
+        done = subprocess.run(
+            [sys.executable, "-m", "skillplan.cli", *args, "--out", str(out), *extra],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert done.returncode == 0, done.stderr
+    assert digests(distributed) == digests(local)
+    done = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", *args, "--out", str(distributed), "--resume"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert '"computed_pushes": 0' in done.stdout and digests(distributed) == digests(local)
