@@ -45,11 +45,16 @@ class WorkerLostError(RuntimeError):
     """A unit's worker process died more than :data:`MAX_RETRIES` times."""
 
 
-def check_backend(backend: str, address: str | None = None, workers: int | None = None) -> str:
-    """Validate ``--backend``, ``--address`` (with ``ray`` only, reachable) and ``--workers``
-    (not with ``--address``) before anything runs or is written."""
+def check_backend(
+    backend: str, address: str | None = None, workers: int | None = None, device: Any = "cpu"
+) -> str:
+    """Validate ``--backend``, ``--address`` (with ``ray`` only, reachable), ``--workers``
+    (not with ``--address``) and ``--device`` (Ray tasks run on the CPU) before
+    anything runs or is written."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+    if backend == "ray" and str(device) != "cpu":
+        raise ValueError("Ray tasks run on the CPU: --device needs --backend local")
     if address is not None and backend != "ray":
         raise ValueError("--address names a Ray cluster: use it with --backend ray")
     if address is not None and workers is not None:

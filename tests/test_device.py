@@ -12,6 +12,8 @@ import pytest
 import torch
 
 from skillplan._paths import DATA_DIR
+from skillplan.backend import check_backend
+from skillplan.devices import check_recording, on_device, seeded_generator
 from skillplan.skills.checkpoint import load_model
 from skillplan.skills.push_problem import PushDynamics, initial_particles, perturb_poses
 from skillplan.skills.solve import DEFAULT_MODEL, prepare
@@ -33,6 +35,7 @@ def test_cuda_without_a_gpu_is_one_line_and_exit_2(tmp_path: Path):
     for args in (
         [*TRAIN, "--out", str(tmp_path / "m.safetensors"), "--device", "cuda"],
         ["solve", "--reduced", "--no-progress", "--device", "cuda"],
+        ["plan", "ball", "--reduced", "--no-progress", "--device", "cuda"],
     ):
         done = cli(*args)
         assert done.returncode == 2, done.stderr
@@ -40,6 +43,19 @@ def test_cuda_without_a_gpu_is_one_line_and_exit_2(tmp_path: Path):
             "skillplan: error: --device cuda requested but no CUDA device is available"
         ]
     assert not (tmp_path / "m.safetensors").exists()
+
+
+def test_recordings_and_ray_tasks_stay_on_the_cpu():
+    """Refused by name before anything runs (no GPU needed to check the rule)."""
+    check_recording("cpu", "fig.png")
+    check_recording("cuda", None, None)
+    with pytest.raises(ValueError, match="--rerun and --figure record a CPU run"):
+        check_recording("cuda", None, "fig.png")
+    with pytest.raises(ValueError, match="Ray tasks run on the CPU"):
+        check_backend("ray", device="cuda")
+    with on_device("cpu") as dev:
+        assert dev.type == "cpu" and seeded_generator(0).device.type == "cpu"
+    assert torch.get_default_device().type == "cpu"
 
 
 def particles_and_push(setup, n: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -105,3 +121,20 @@ def test_train_and_solve_on_cuda(tmp_path: Path):
     report = json.loads(out.read_text())
     assert report["device"] == "cuda" and report["num_steps"] == 1
     assert 0.0 <= report["executed_success_rate"] <= 1.0
+
+
+@needs_cuda
+def test_plan_tasks_on_cuda_match_the_cpu_outcomes():
+    """Another random stream on the GPU, the same outcomes: the ball's KL to the goal within
+    a factor 3 (plus 0.05) of the CPU's, the intercept made, the arm study's sizes."""
+    from skillplan.tasks import arm, ball, intercept
+
+    cpu, cuda = (ball.run(ball.Config.reduced(), seed=0, device=d) for d in ("cpu", "cuda"))
+    assert cuda["device"] == "cuda" and cpu["device"] == "cpu"
+    assert cuda["kl_to_goal"] < 3 * cpu["kl_to_goal"] + 0.05
+    config = intercept.Config.reduced()
+    cpu, cuda = (intercept.run(config, seed=0, device=d) for d in ("cpu", "cuda"))
+    assert cuda["intercepted"] == cpu["intercepted"]
+    cpu, cuda = (arm.run(arm.Config.reduced(), seed=0, device=d) for d in ("cpu", "cuda"))
+    assert len(cuda["poses"]) == len(cpu["poses"]) == 2
+    assert 0 <= cuda["unreachable_components_mean"] <= 6

@@ -75,10 +75,11 @@ def arm(
         skillplan plan arm --object-poses 2 --trials 1 --seeding none --rerun arm.rrd
         skillplan plan arm --object-poses 1 --object-pose 0.6,0,0.019,0,0.7071068,0,0.7071068
     """
+    from skillplan.devices import check_recording
     from skillplan.tasks import arm as task
 
-    if check_device(device).type != "cpu":
-        raise ValueError("plan arm runs on the CPU (its MPPI samples there); use --device cpu")
+    dev = check_device(device)
+    check_recording(dev, rerun)
     defaults = task.Config()
     planner = replace(
         defaults.planner,
@@ -98,7 +99,7 @@ def arm(
         ik=replace(defaults.ik, restarts=ik_restarts),
     )
     seed_everything(seed)
-    check_backend(backend, address, workers)
+    check_backend(backend, address, workers, dev)
     report = task.run(
         config,
         seed=seed,
@@ -107,5 +108,6 @@ def arm(
         backend=backend,
         workers=workers,
         address=address,
+        device=dev,
     )
     emit(report, json_path)

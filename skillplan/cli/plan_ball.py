@@ -74,10 +74,11 @@ def ball(
 
       skillplan plan ball --goal-mean 10 0.5 --goal-cov 0.04 0 0 0.01
     """
+    from skillplan.devices import check_recording
     from skillplan.tasks import ball as task
 
-    if check_device(device).type != "cpu":
-        raise ValueError("the ball task runs on the CPU (float64; CEM samples on the CPU)")
+    dev = check_device(device)
+    check_recording(dev, rerun, figure)
     seed_everything(seed)
     settings: dict[str, Any] = {
         "objective": objective,
@@ -100,5 +101,5 @@ def ball(
             cem_elites=cem_elites,
             cem_init_variance=cem_init_variance,
         )
-    report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)
+    report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure, device=dev)
     emit(report, json_path)

@@ -83,10 +83,11 @@ def intercept(
 
       skillplan plan intercept --reduced --no-progress
     """
+    from skillplan.devices import check_recording
     from skillplan.tasks import intercept as task
 
-    if check_device(device).type != "cpu":
-        raise ValueError("the intercept task runs on the CPU (float64, small batches)")
+    dev = check_device(device)
+    check_recording(dev, rerun, figure)
     if seeds < 1:
         raise ValueError(f"seeds must be a positive integer, got {seeds}")
     seed_everything(seed)
@@ -106,9 +107,11 @@ def intercept(
             kl_far=kl_far,
             goal_space=goal_space,
         )
-    check_backend(backend, address, workers)
+    check_backend(backend, address, workers, dev)
     if seeds == 1:
-        report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)
+        report = task.run(
+            config, seed=seed, rerun=rerun, progress=progress, figure=figure, device=dev
+        )
     else:
         report = task.study(
             config,
@@ -119,5 +122,6 @@ def intercept(
             backend=backend,
             workers=workers,
             address=address,
+            device=dev,
         )
     emit(report, json_path)

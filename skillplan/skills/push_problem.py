@@ -64,6 +64,14 @@ def initial_particles(poses: Tensor, estimate: Tensor) -> Tensor:
     return torch.cat([poses, estimate.to(poses.dtype).expand_as(poses)], -1)
 
 
+def _model_device(model: Any, default: torch.device) -> torch.device:
+    """Where a network's parameters are (``default`` for a model without any)."""
+    try:
+        return next(model.parameters()).device
+    except (AttributeError, StopIteration):
+        return default
+
+
 class PushDynamics(Dynamics):
     """A push skill-effect model as stochastic dynamics of ``[pose, estimate]`` particles.
 
@@ -105,7 +113,7 @@ class PushDynamics(Dynamics):
     def sample_step(self, x: Tensor, u: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Draw each particle's pose after push ``u [..., 5]``; the robot then observes it."""
         _, _, push = self.layout(x, u)
-        device = next(self.model.parameters()).device
+        device = _model_device(self.model, x.device)
         if device != x.device and generator is not None:  # a generator of the model's device,
             seed = int(torch.randint(2**62, (1,), generator=generator))  # drawn from this one
             generator = torch.Generator(device).manual_seed(seed)

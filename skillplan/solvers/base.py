@@ -11,6 +11,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from skillplan.devices import seeded_generator
 from skillplan.planning import Evaluation, Problem, Trajectory
 
 
@@ -82,7 +83,7 @@ class Solver(ABC):
         init = problem.check_actions(init)
         if init.dim() != 2:
             raise ValueError("init must be a single [T, m] action sequence")
-        generator = torch.Generator().manual_seed(int(seed))
+        generator = seeded_generator(seed)
         result = self._solve(problem, problem.clip(init), generator, progress or _no_progress)
         final = result.evaluation
         if final is None:

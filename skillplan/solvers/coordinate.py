@@ -40,10 +40,10 @@ class CoordinateSearch(Solver):
         if problem.action_bounds is None:
             raise ValueError("CoordinateSearch needs action bounds (its steps are fractions)")
         low, high = problem.action_bounds
-        draws = generator.get_state()
+        draws, device = generator.get_state(), generator.device
 
         def evaluate(actions: Tensor) -> tuple[float, Evaluation]:
-            ev = problem.evaluate(actions.unsqueeze(0), torch.Generator().set_state(draws))
+            ev = problem.evaluate(actions.unsqueeze(0), torch.Generator(device).set_state(draws))
             return float(penalised(ev.cost, ev.constraints, self.penalty)[0]), ev
 
         with torch.no_grad():

@@ -47,6 +47,7 @@ from tqdm import tqdm
 
 from skillplan._validation import check_choice, check_positive_int
 from skillplan.backend import check_backend, fan_out
+from skillplan.devices import check_recording, on_device, seeded_generator
 from skillplan.distributions import PoseMixture
 from skillplan.tasks.arm_goal import (
     SUGAR_BOX_DIMS,
@@ -173,6 +174,7 @@ def run(
     backend: str = "local",
     workers: int | None = None,
     address: str | None = None,
+    device: str | torch.device = "cpu",
 ) -> dict[str, Any]:
     """Reachability study + planning over ``object_poses x trials`` (see the module doc).
 
@@ -185,16 +187,32 @@ def run(
         seed: seeds object poses, goal samples, IK restarts and every MPPI run.
         rerun: optional ``.rrd`` path (trial 0 of every object pose).
         progress: tqdm bars for the study and the plans.
+        device: torch device of the study and the plans (``rerun``: CPU runs only;
+            :func:`skillplan.devices.on_device`).
 
     Returns:
         The report (keys in the module docstring, ``seed``, ``config``, per-pose details).
     """
-    config = config or Config()
-    check_backend(backend, address, workers)
+    check_backend(backend, address, workers, device)
+    check_recording(device, rerun)
+    with on_device(device) as dev:
+        report = _run(config or Config(), seed, rerun, progress, backend, workers, address)
+    return {**report, "device": str(dev)}
+
+
+def _run(
+    config: Config,
+    seed: int,
+    rerun: str | None,
+    progress: bool,
+    backend: str,
+    workers: int | None,
+    address: str | None,
+) -> dict[str, Any]:
     start = time.perf_counter()
-    robot = KukaIiwa()
+    robot = KukaIiwa(device=str(torch.get_default_device()))
     table = config.table
-    generator = torch.Generator().manual_seed(seed)
+    generator = seeded_generator(seed)
     if config.object_pose is not None:
         pose = torch.tensor(config.object_pose, dtype=torch.float64)
         positions, quats = pose[None, :3], pose[None, 3:] / pose[3:].norm()

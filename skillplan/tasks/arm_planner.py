@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from skillplan.devices import seeded_generator
 from skillplan.distributions import PoseMixture
 from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import Dynamics, GaussianBelief, UnscentedTransform
@@ -160,7 +161,7 @@ def plan_reach(
         components = torch.zeros(k, dtype=torch.bool)
     elif settings.seeding == "modes" or components is None:
         components = torch.ones(k, dtype=torch.bool)
-    generator = torch.Generator().manual_seed(seed)
+    generator = seeded_generator(seed)
     starts = seed_sequences(robot, goal, q0, settings, components, generator)
     with torch.no_grad():
         ev = problem.evaluate(problem.clip(starts))

@@ -28,6 +28,7 @@ from typing import Any
 
 import torch
 
+from skillplan.devices import check_recording, on_device
 from skillplan.distributions import Dirac
 from skillplan.fitting import fit_gaussian
 from skillplan.losses import kl_divergence
@@ -105,6 +106,7 @@ def run(
     rerun: str | Path | None = None,
     progress: bool = False,
     figure: str | Path | None = None,
+    device: str | torch.device = "cpu",
 ) -> dict[str, Any]:
     """Plan and evaluate the ball task (Sec. 8.2); optionally record Rerun / a PNG.
 
@@ -113,15 +115,20 @@ def run(
         seed: seeds the goal samples, the CEM runs and the rollouts.
         rerun: write a Rerun recording (``.rrd``) here.
         progress: show a progress bar over the plans.
-        figure: write a Fig. 4-style PNG here.
+        figure: write a Fig. 4-style PNG here (CPU runs only, as ``rerun``).
+        device: torch device of the planning and the rollouts
+            (:func:`skillplan.devices.on_device`).
 
     Returns:
         JSON-serialisable report, see :func:`summarize`.
     """
     config = config or Config()
+    check_recording(device, rerun, figure)
     start = time.perf_counter()
-    outcome = plan_and_evaluate(config, seed=seed, progress=progress)
-    wall = time.perf_counter() - start
+    with on_device(device) as dev:
+        outcome = plan_and_evaluate(config, seed=seed, progress=progress)
+        wall = time.perf_counter() - start
+        report = {**summarize(outcome, config, seed, wall), "device": str(dev)}
     if rerun is not None or figure is not None:
         from skillplan.tasks import ball_viz
 
@@ -130,7 +137,7 @@ def run(
             ball_viz.record(outcome, config, scene, rerun)
         if figure is not None:
             ball_viz.plot(outcome, config, scene, figure)
-    return summarize(outcome, config, seed, wall)
+    return report
 
 
 def benchmark(quick: bool = False) -> dict[str, Any]:

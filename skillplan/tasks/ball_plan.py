@@ -9,6 +9,7 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
+from skillplan.devices import seeded_generator
 from skillplan.distributions import Dirac, Gaussian
 from skillplan.fitting import fit_gaussian
 from skillplan.losses import kl_divergence
@@ -121,7 +122,7 @@ def plan_and_evaluate(config: Config, *, seed: int = 0, progress: bool = False) 
     """Plan ``config.objective`` with CEM, then evaluate by stochastic rollouts (Sec. 8.2)."""
     c = config
     scene = Scene.from_config(c)
-    gen = torch.Generator().manual_seed(int(seed))
+    gen = seeded_generator(seed)
     if c.objective in POINT_OBJECTIVES:
         targets = _sample_gaussian(scene.goal, c.goal_samples, gen)  # [P, 2]
         goals: list[Gaussian | Dirac] = [Dirac(t) for t in targets]

@@ -81,6 +81,7 @@ import torch
 from tqdm import tqdm
 
 from skillplan.backend import check_backend, fan_out
+from skillplan.devices import check_recording, on_device
 from skillplan.tasks.intercept_config import Config, obstacle_violation
 from skillplan.tasks.intercept_loop import Episode, simulate
 
@@ -140,6 +141,7 @@ def run(
     rerun: str | Path | None = None,
     progress: bool = False,
     figure: str | Path | None = None,
+    device: str | torch.device = "cpu",
 ) -> dict[str, Any]:
     """Simulate the intercept (Sec. 8.3) and report; optionally record Rerun / a PNG.
 
@@ -148,7 +150,9 @@ def run(
         seed: seeds the world noise and MPPI.
         rerun: write a Rerun ``.rrd`` recording here.
         progress: show a progress bar over the MPC steps.
-        figure: write a Fig. 5-style PNG (frames of the closed loop) here.
+        figure: write a Fig. 5-style PNG (frames of the closed loop) here (CPU runs
+            only, as ``rerun``).
+        device: torch device of the loop (:func:`skillplan.devices.on_device`).
 
     Returns:
         JSON-serialisable report, see :func:`summarize`.
@@ -156,7 +160,10 @@ def run(
     config = Config() if config is None else config
     if not isinstance(config, Config):
         raise ValueError(f"config must be an intercept Config, got {type(config).__name__}")
-    episode = simulate(config, seed=seed, progress=progress)
+    check_recording(device, rerun, figure)
+    with on_device(device) as dev:
+        episode = simulate(config, seed=seed, progress=progress)
+        report = {**summarize(episode, seed), "device": str(dev)}
     if rerun is not None or figure is not None:
         from skillplan.tasks import intercept_viz
 
@@ -164,7 +171,7 @@ def run(
             intercept_viz.record(episode, rerun)
         if figure is not None:
             intercept_viz.plot(episode, figure)
-    return summarize(episode, seed)
+    return report
 
 
 def benchmark(quick: bool = False) -> dict[str, Any]:
@@ -204,10 +211,14 @@ def benchmark(quick: bool = False) -> dict[str, Any]:
 
 
 def seed_report(
-    config: Config, seed: int, rerun: str | Path | None, figure: str | Path | None
+    config: Config,
+    seed: int,
+    rerun: str | Path | None,
+    figure: str | Path | None,
+    device: str | torch.device = "cpu",
 ) -> dict[str, Any]:
     """One seed's run of a study, without the bulky per-step series."""
-    report = run(config, seed=seed, rerun=rerun, figure=figure)
+    report = run(config, seed=seed, rerun=rerun, figure=figure, device=device)
     return {k: v for k, v in report.items() if k not in _BULKY}
 
 
@@ -221,6 +232,7 @@ def study(
     backend: str = "local",
     workers: int | None = None,
     address: str | None = None,
+    device: str | torch.device = "cpu",
 ) -> dict[str, Any]:
     """Run the closed loop once per seed; count intercepts (the issue's 9-of-10 check).
 
@@ -234,13 +246,13 @@ def study(
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("study needs at least one seed")
-    check_backend(backend, address, workers)
+    check_backend(backend, address, workers, device)
     bar = tqdm(total=len(seeds), desc="intercept seeds", disable=not progress)
     reports = []
     if rerun is not None or figure is not None:  # the recorded seed runs here, where its files go
-        reports.append(seed_report(config, seeds[0], rerun, figure))
+        reports.append(seed_report(config, seeds[0], rerun, figure, device))
         bar.update()
-    rest = [(config, s, None, None) for s in seeds[len(reports) :]]
+    rest = [(config, s, None, None, device) for s in seeds[len(reports) :]]
     reports += fan_out(
         seed_report, rest, backend, workers=workers, address=address, tick=bar.update
     )

@@ -14,6 +14,7 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
+from skillplan.devices import seeded_generator
 from skillplan.distributions import Gaussian
 from skillplan.losses import kl_divergence
 from skillplan.planning import Problem, StateConstraint
@@ -97,7 +98,7 @@ class _ClosedLoop:
         self.dynamics = LinearDynamics(A, B, white_noise_acceleration(c.dt, c.agent_noise))
         self.F = A  # the target is a double integrator with zero acceleration
         self.Q = white_noise_acceleration(c.dt, c.target_model_noise)
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = seeded_generator(seed)
         self.self_cov = c.agent_std**2 * torch.eye(4, dtype=DTYPE)
         self.bounds = (
             torch.full((2,), -c.max_accel, dtype=DTYPE),
