@@ -56,8 +56,11 @@ def _one_line_warning(message: Warning | str, *args: Any, **kwargs: Any) -> None
 
 
 def main() -> None:
-    """Console entry point: ``ValueError`` -> one line on stderr, exit code 2; a warning
-    (e.g. a mesh that is not watertight) -> one line on stderr."""
+    """Console entry point: ``ValueError`` -> one line on stderr, exit code 2; workers
+    that kept dying (:class:`~skillplan.backend.WorkerLostError`) -> one line, exit code 1;
+    a warning (e.g. a mesh that is not watertight) -> one line on stderr."""
+    from skillplan.backend import WorkerLostError
+
     configure_threads()
     warnings.showwarning = _one_line_warning
     try:
@@ -65,3 +68,6 @@ def main() -> None:
     except ValueError as err:
         typer.echo(f"skillplan: error: {err}", err=True)
         sys.exit(2)
+    except WorkerLostError as err:
+        typer.echo(f"skillplan: error: {err}", err=True)
+        sys.exit(1)

@@ -8,6 +8,8 @@ from typing import Annotated
 import typer
 
 from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
     JsonOption,
     RerunOption,
     SeedOption,
@@ -24,8 +26,11 @@ def collect(
     out: Annotated[Path, typer.Option("--out", help="Dataset directory (created if missing).")],
     pushes: Annotated[int, typer.Option("--pushes", help="Number of simulated pushes.")],
     workers: Annotated[
-        int | None, typer.Option(help="Worker processes (default: all available cores).")
+        int | None,
+        typer.Option(help="Worker processes, or a local Ray runtime's CPUs (default: all cores)."),
     ] = None,
+    backend: BackendOption = "local",
+    address: AddressOption = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue (or verify) the dataset already in --out.")
     ] = False,
@@ -66,6 +71,8 @@ def collect(
       skillplan collect --out data/push-60k --pushes 60000 --shard-size 250 --focus 0.3333
 
       skillplan collect --out data/push-mug --pushes 20000 --object mug.toml
+
+      skillplan collect --out data/push-100k --pushes 100000 --backend ray --address auto
     """
     from skillplan.skills.collect import CollectSpec
     from skillplan.skills.collect import collect as run_collect
@@ -83,7 +90,15 @@ def collect(
         shard_size=shard_size,
         scene=SceneConfig(pusher=pusher, object=obj, sampling=PushSampling(focus=focus)),
     )
-    report = run_collect(out, spec, workers=workers, resume=resume, progress=progress)
+    report = run_collect(
+        out,
+        spec,
+        workers=workers,
+        resume=resume,
+        progress=progress,
+        backend=backend,
+        address=address,
+    )
     if rerun is not None:
         from skillplan.skills.record import record_pushes
 
@@ -96,15 +111,32 @@ def bench_collect(
     pushes: Annotated[int, typer.Option(help="Pushes per run.")] = 2000,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 2,
     pusher: Annotated[str, typer.Option(help="ee or kuka.")] = "ee",
+    backend: Annotated[
+        str,
+        typer.Option(
+            help="local: collector vs raw simulation; ray: local vs Ray backends, "
+            "1 .. --workers workers, interleaved."
+        ),
+    ] = "local",
+    repeats: Annotated[int, typer.Option(help="Rounds of the --backend ray comparison.")] = 3,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
-    """Collector pushes/s against a raw simulation of the same pushes.
+    """Collector pushes/s against a raw simulation, or the local against the Ray backend.
 
-    Example: skillplan bench collect --pushes 10000 --workers 2 --json bench-collect.json
+    Examples:
+
+      skillplan bench collect --pushes 10000 --workers 2 --json bench-collect.json
+
+      skillplan bench collect --backend ray --pushes 400 --workers 2 --repeats 3
     """
-    from skillplan.skills.collect import benchmark
+    from skillplan.backend import check_backend
+    from skillplan.skills.collect import benchmark, benchmark_backends
 
     check_outputs({"--json": json_path})
     seed_everything(seed)
-    emit(benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed), json_path)
+    if check_backend(backend) == "ray":
+        report = benchmark_backends(pushes, workers, repeats, pusher, seed)
+    else:
+        report = benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed)
+    emit(report, json_path)

@@ -6,12 +6,16 @@ from typing import Annotated
 
 import typer
 
+from skillplan.backend import check_backend
 from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
     DeviceOption,
     FigureOption,
     JsonOption,
     RerunOption,
     SeedOption,
+    WorkersOption,
     check_device,
     check_outputs,
     emit,
@@ -50,6 +54,9 @@ def intercept(
         bool, typer.Option(help="Fast test settings (overrides the solver options).")
     ] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    backend: BackendOption = "local",
+    workers: WorkersOption = None,
+    address: AddressOption = None,
     seed: SeedOption = 0,
     device: DeviceOption = "cpu",
     json_path: JsonOption = None,
@@ -71,15 +78,18 @@ def intercept(
 
       skillplan plan intercept --seeds 10 --json intercept-seeds.json
 
+      skillplan plan intercept --seeds 10 --backend ray --workers 2
+
       skillplan plan intercept --iterations 1 --steps 70 --samples 100
 
       skillplan plan intercept --reduced --no-progress
     """
+    from skillplan.devices import check_recording
     from skillplan.tasks import intercept as task
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
-    if check_device(device).type != "cpu":
-        raise ValueError("the intercept task runs on the CPU (float64, small batches)")
+    dev = check_device(device)
+    check_recording(dev, rerun, figure)
     if seeds < 1:
         raise ValueError(f"seeds must be a positive integer, got {seeds}")
     seed_everything(seed)
@@ -99,10 +109,21 @@ def intercept(
             kl_far=kl_far,
             goal_space=goal_space,
         )
+    check_backend(backend, address, workers, dev)
     if seeds == 1:
-        report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)
+        report = task.run(
+            config, seed=seed, rerun=rerun, progress=progress, figure=figure, device=dev
+        )
     else:
         report = task.study(
-            config, range(seed, seed + seeds), progress=progress, rerun=rerun, figure=figure
+            config,
+            range(seed, seed + seeds),
+            progress=progress,
+            rerun=rerun,
+            figure=figure,
+            backend=backend,
+            workers=workers,
+            address=address,
+            device=dev,
         )
     emit(report, json_path)

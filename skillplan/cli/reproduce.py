@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from skillplan.cli.common import JsonOption, SeedOption, app, check_outputs
+from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
+    JsonOption,
+    SeedOption,
+    WorkersOption,
+    app,
+    check_outputs,
+)
 
 
 @app.command("reproduce")
@@ -28,6 +36,9 @@ def reproduce(
         typer.Option(help="Push model for the E.3 rows and the solves (default: the shipped one)."),
     ] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar over the runs.")] = True,
+    backend: BackendOption = "local",
+    workers: WorkersOption = None,
+    address: AddressOption = None,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -48,13 +59,24 @@ def reproduce(
       skillplan reproduce --only dubins/gmm-M --only e3 --seed 1
 
       skillplan reproduce --json reproduce-paper.json
+
+      skillplan reproduce --backend ray --address auto --json reproduce-paper.json
     """
     from skillplan.io import atomic_write_json
     from skillplan.reproduce import markdown_table
     from skillplan.reproduce import reproduce as run_reproduce
 
     check_outputs({"--json": json_path})
-    report = run_reproduce(quick=quick, only=only or (), model=model, seed=seed, progress=progress)
+    report = run_reproduce(
+        quick=quick,
+        only=only or (),
+        model=model,
+        seed=seed,
+        progress=progress,
+        backend=backend,
+        workers=workers,
+        address=address,
+    )
     if json_path is not None:
         atomic_write_json(json_path, report)
     typer.echo(markdown_table(report["rows"]))

@@ -10,11 +10,14 @@ from typing import Annotated
 import typer
 
 from skillplan.cli.common import (
+    AddressOption,
+    BackendOption,
     DeviceOption,
     FigureOption,
     JsonOption,
     RerunOption,
     SeedOption,
+    WorkersOption,
     app,
     check_device,
     check_outputs,
@@ -91,6 +94,9 @@ def solve(
     progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
     seed: SeedOption = 0,
     device: DeviceOption = "cpu",
+    backend: BackendOption = "local",
+    workers: WorkersOption = None,
+    address: AddressOption = None,
     json_path: JsonOption = None,
     rerun: RerunOption = None,
     figure: FigureOption = None,
@@ -119,13 +125,16 @@ def solve(
       skillplan solve --scene cabinet-dense --execute 50 --replan
 
       skillplan solve --loss kl --projection M --terminal fit --execute 50
+
+      skillplan solve --scene cabinet-dense --execute 500 --backend ray --workers 2
+
+      skillplan solve --device cuda --execute 50
     """
     from skillplan.skills.planner import PlannerConfig
     from skillplan.skills.solve import solve as run_solve
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
-    if check_device(device).type != "cpu":
-        raise ValueError("skillplan solve runs on the CPU (the simulator and small batches)")
+    dev = check_device(device)
     if max_steps < 1:
         raise ValueError(f"--max-steps must be at least 1, got {max_steps}")
     if execute < 0:
@@ -157,6 +166,10 @@ def solve(
             seed=seed,
             progress=bars,
             replan=replan,
+            device=dev,
+            backend=backend,
+            workers=workers,
+            address=address,
         )
     report = result.report
     if not report["reachable"]:

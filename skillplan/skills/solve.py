@@ -23,6 +23,7 @@ from torch import Tensor
 
 from skillplan._paths import MODELS_DIR
 from skillplan._schema import read_json
+from skillplan.backend import check_backend
 from skillplan.skills.cabinet import CabinetScene, load_scene
 from skillplan.skills.checkpoint import card_path, load_model, read_card
 from skillplan.skills.execute import Execution, Replanner, execute_plan
@@ -177,10 +178,14 @@ class Setup:
         return replan
 
 
-def prepare(scene: str | Path, model_path: str | Path | None = None) -> Setup:
+def prepare(
+    scene: str | Path, model_path: str | Path | None = None, device: str | torch.device = "cpu"
+) -> Setup:
     """Load the scene and the model (checking they share the object) and build the goal.
 
     ``model_path`` defaults to the shipped model for the scene's object (:func:`shipped_model`).
+    The model is moved to ``device`` (where its samples are drawn); everything
+    else (particles, costs, goal, simulator) stays on the CPU.
 
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model.
@@ -188,7 +193,7 @@ def prepare(scene: str | Path, model_path: str | Path | None = None) -> Setup:
     cabinet = load_scene(scene)
     geometry = ObjectGeometry.load(cabinet.object)
     model_path = shipped_model(geometry) if model_path is None else Path(model_path)
-    model = load_model(model_path, kind="mdn")
+    model = load_model(model_path, kind="mdn").to(device)
     card = check_model_object(model_path, geometry)
     push_config = SceneConfig(object=cabinet.object)
     pushes = PushGeometry(geometry, push_config.sampling, push_config.pusher_radius)
@@ -215,6 +220,10 @@ def solve(
     seed: int = 0,
     progress: Callable[[str, int], Callable[[], None]] | None = None,
     replan: bool = False,
+    device: str | torch.device = "cpu",
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
 ) -> SolveResult:
     """Plan pushes that put the scene's object in its cabinet; optionally execute them.
 
@@ -229,6 +238,10 @@ def solve(
             of work (CEM iterations, then executions).
         replan: execute closed loop, re-planning after each push
             (:func:`~skillplan.skills.execute.execute_plan`).
+        device: where the push model draws its samples (``cpu`` or ``cuda``); the
+            same seed gives the same plan on the same device.
+        backend, workers, address: ``ray`` runs the open-loop executions as Ray
+            tasks (same executions: each is seeded by its index).
 
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model, bad settings.
@@ -239,7 +252,10 @@ def solve(
         raise ValueError(f"execute must be an integer in [0, {MAX_EXECUTIONS}], got {execute!r}")
     if replan and execute == 0:
         raise ValueError("replan re-plans during executions: it needs execute > 0")
-    setup = prepare(scene, model_path)
+    check_backend(backend, address, workers)
+    if replan and backend != "local":
+        raise ValueError("closed-loop executions (--replan) run with --backend local only")
+    setup = prepare(scene, model_path, device)
     cabinet, goal = setup.scene, setup.goal
     searches = config.max_steps + config.restarts  # at most
     tick = progress("plan", config.iterations * searches) if progress else None
@@ -264,12 +280,16 @@ def solve(
             seed=seed + 1,
             progress=tick,
             replan=setup.replanner(config) if replan else None,
+            backend=backend,
+            workers=workers,
+            address=address,
         )
     report: dict[str, Any] = {
         "scene": cabinet.name,
         "scene_file": None if cabinet.source is None else str(cabinet.source),
         "model": str(setup.model_path),
         "model_val_nll": setup.card.get("val_nll"),
+        "device": str(torch.device(device)),
         "seed": seed,
         "steps": plan.steps(),
         "num_steps": plan.num_steps,

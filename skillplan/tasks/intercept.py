@@ -80,6 +80,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from skillplan.backend import check_backend, fan_out
+from skillplan.devices import check_recording, on_device
 from skillplan.tasks.intercept_config import Config, obstacle_violation
 from skillplan.tasks.intercept_loop import Episode, simulate
 
@@ -139,6 +141,7 @@ def run(
     rerun: str | Path | None = None,
     progress: bool = False,
     figure: str | Path | None = None,
+    device: str | torch.device = "cpu",
 ) -> dict[str, Any]:
     """Simulate the intercept (Sec. 8.3) and report; optionally record Rerun / a PNG.
 
@@ -147,7 +150,9 @@ def run(
         seed: seeds the world noise and MPPI.
         rerun: write a Rerun ``.rrd`` recording here.
         progress: show a progress bar over the MPC steps.
-        figure: write a Fig. 5-style PNG (frames of the closed loop) here.
+        figure: write a Fig. 5-style PNG (frames of the closed loop) here (CPU runs
+            only, as ``rerun``).
+        device: torch device of the loop (:func:`skillplan.devices.on_device`).
 
     Returns:
         JSON-serialisable report, see :func:`summarize`.
@@ -155,7 +160,10 @@ def run(
     config = Config() if config is None else config
     if not isinstance(config, Config):
         raise ValueError(f"config must be an intercept Config, got {type(config).__name__}")
-    episode = simulate(config, seed=seed, progress=progress)
+    check_recording(device, rerun, figure)
+    with on_device(device) as dev:
+        episode = simulate(config, seed=seed, progress=progress)
+        report = {**summarize(episode, seed), "device": str(dev)}
     if rerun is not None or figure is not None:
         from skillplan.tasks import intercept_viz
 
@@ -163,7 +171,7 @@ def run(
             intercept_viz.record(episode, rerun)
         if figure is not None:
             intercept_viz.plot(episode, figure)
-    return summarize(episode, seed)
+    return report
 
 
 def benchmark(quick: bool = False) -> dict[str, Any]:
@@ -202,6 +210,18 @@ def benchmark(quick: bool = False) -> dict[str, Any]:
     }
 
 
+def seed_report(
+    config: Config,
+    seed: int,
+    rerun: str | Path | None,
+    figure: str | Path | None,
+    device: str | torch.device = "cpu",
+) -> dict[str, Any]:
+    """One seed's run of a study, without the bulky per-step series."""
+    report = run(config, seed=seed, rerun=rerun, figure=figure, device=device)
+    return {k: v for k, v in report.items() if k not in _BULKY}
+
+
 def study(
     config: Config | None = None,
     seeds: Sequence[int] = range(10),
@@ -209,24 +229,34 @@ def study(
     progress: bool = False,
     rerun: str | Path | None = None,
     figure: str | Path | None = None,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    device: str | torch.device = "cpu",
 ) -> dict[str, Any]:
     """Run the closed loop once per seed; count intercepts (the issue's 9-of-10 check).
 
-    ``rerun`` and ``figure`` record the first seed. Returns the counts, the
-    per-seed reports (without ``config``, ``distances``, ``horizons``) and the
-    config.
+    ``rerun`` and ``figure`` record the first seed (run in this process). The
+    seeds are independent runs: ``backend="ray"`` runs them as Ray tasks (see
+    :func:`skillplan.backend.fan_out`) with the same results. Returns the counts,
+    the per-seed reports (without ``config``, ``distances``, ``horizons``) and
+    the config.
     """
     config = Config() if config is None else config
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("study needs at least one seed")
+    check_backend(backend, address, workers, device)
+    bar = tqdm(total=len(seeds), desc="intercept seeds", disable=not progress)
     reports = []
-    for i, s in enumerate(tqdm(seeds, desc="intercept seeds", disable=not progress)):
-        first = i == 0
-        report = run(
-            config, seed=s, rerun=rerun if first else None, figure=figure if first else None
-        )
-        reports.append({k: v for k, v in report.items() if k not in _BULKY})
+    if rerun is not None or figure is not None:  # the recorded seed runs here, where its files go
+        reports.append(seed_report(config, seeds[0], rerun, figure, device))
+        bar.update()
+    rest = [(config, s, None, None, device) for s in seeds[len(reports) :]]
+    reports += fan_out(
+        seed_report, rest, backend, workers=workers, address=address, tick=bar.update
+    )
+    bar.close()
     hits = [r for r in reports if r["intercepted"]]
     return {
         "seeds": seeds,
