@@ -1,12 +1,14 @@
 """Gradient-based constrained NLP over the actions (paper App. D.1 uses SNOPT via Drake).
 
-Gradients of the objective and Jacobians of every inequality constraint come
-from autograd through the unscented rollout; SciPy's SLSQP (default) or
-trust-constr solves the NLP ``min_U J(U) s.t. g(U) <= 0, u_min <= U <= u_max``.
+The gradient of the objective and the Jacobian of every inequality constraint come
+from batched central differences through the unscented rollout (or autograd,
+``derivatives="jacrev"``); SciPy's SLSQP (default) or trust-constr solves the NLP
+``min_U J(U) s.t. g(U) <= 0, u_min <= U <= u_max``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -19,6 +21,37 @@ from skillplan.planning import Problem
 from skillplan.solvers.base import Progress, Solver, SolverResult
 
 BACKENDS = ("SLSQP", "trust-constr")
+DERIVATIVES = ("central", "jacrev")
+
+# Step of the central differences relative to max(1, |x_i|). The fourth-order stencil
+# allows a step large enough that the rounding of the unscented moments (relative 1e-14
+# at beta = 0.2, where sigma points sit close together) stays below 1e-9 in the
+# derivative, while its O(h^4) truncation error stays below that too.
+_STEP = 1e-4
+
+
+def central_jacobian(fn: Callable[[Tensor], Tensor], x: Tensor) -> tuple[Tensor, Tensor]:
+    """Value ``[k]`` and Jacobian ``[k, n]`` of ``fn: [B, n] -> [B, k]`` at ``x [n]`` by
+    fourth-order central differences.
+
+    ``f' = (4 D(h) - D(2 h)) / 3`` with ``D(h) = (f(x + h) - f(x - h)) / 2 h``, the
+    truncation error ``O(h^4)``; ``x`` and its ``4 n`` displaced copies go through
+    ``fn`` as one batch (no autograd). The step ``h_i = 1e-4 max(1, |x_i|)`` is made
+    exactly representable by dividing by the difference of the displaced points.
+    """
+    n = x.numel()
+    h = _STEP * x.abs().clamp_min(1.0)
+    displaced = torch.stack([x + h, x - h, x + 2 * h, x - 2 * h])  # [4, n]
+    points = x.expand(4 * n + 1, n).clone()
+    index = torch.arange(n)
+    for k in range(4):
+        points[1 + k * n + index, index] = displaced[k]
+    with torch.no_grad():
+        out = fn(points)
+    moved = out[1:].unflatten(0, (4, n))  # [4, n, k]
+    near = (moved[0] - moved[1]) / (displaced[0] - displaced[1])[:, None]
+    far = (moved[2] - moved[3]) / (displaced[2] - displaced[3])[:, None]
+    return out[0], ((4 * near - far) / 3).T
 
 
 class _Derivatives:
@@ -26,15 +59,21 @@ class _Derivatives:
 
     Values and derivatives are cached per point: SciPy asks for the objective,
     constraints and their Jacobians separately at the same iterate, and line
-    searches need values only. One vectorised reverse-mode Jacobian
-    (``torch.func.jacrev``) of the stacked vector ``[J(U), g(U)]`` gives the
-    gradient row and the constraint Jacobian together (measured 2-4x faster than
-    forward mode on the Dubins problem, although constraints outnumber variables
-    there). Returned arrays are copies: SciPy's backends may modify them in place.
+    searches need values only. The Jacobian of the stacked vector ``[J(U), g(U)]``
+    gives the gradient row and the constraint Jacobian together: by default from
+    :func:`central_jacobian` (the point and its ``4 n`` displaced action sequences
+    are one batched rollout), or by ``torch.func.jacrev``. On the Dubins problem at
+    the paper's settings (``369 x 90``) central differences take about 16 ms against
+    jacrev's 83 ms, within 4e-9 of it relative to the largest entry
+    (``tests/tasks/test_dubins.py`` holds them to 1e-8). With central differences a
+    value request computes the Jacobian too: SLSQP accepts nearly every point it
+    evaluates and then asks for it. Returned arrays are
+    copies: SciPy's backends may modify them in place.
     """
 
-    def __init__(self, problem: Problem) -> None:
+    def __init__(self, problem: Problem, method: str = "central") -> None:
         self.problem = problem
+        self.method = check_choice("derivatives", method, DERIVATIVES)
         self.shape = (problem.horizon, problem.action_dim)
         self._value_x: np.ndarray | None = None
         self._jac_x: np.ndarray | None = None
@@ -42,15 +81,21 @@ class _Derivatives:
         self._jac = np.zeros((0, 0))
 
     def _stacked(self, flat: Tensor) -> tuple[Tensor, Tensor]:
-        ev = self.problem.evaluate(flat.reshape(1, *self.shape))
-        out = torch.cat([ev.cost, ev.constraints[0]])
+        out = self._batch(flat.reshape(1, -1))[0]
         return out, out.detach()
+
+    def _batch(self, flat: Tensor) -> Tensor:
+        """``[B, T m] -> [B, 1 + C]``: objective and constraints of each row."""
+        ev = self.problem.evaluate(flat.reshape(-1, *self.shape))
+        return torch.cat([ev.cost[:, None], ev.constraints], -1)
 
     def _tensor(self, x: np.ndarray) -> Tensor:
         return torch.as_tensor(x, dtype=self.problem.dtype)
 
     def values(self, x: np.ndarray) -> np.ndarray:
-        if self._value_x is None or not np.array_equal(x, self._value_x):
+        if self.method == "central":
+            self.derivatives(x)
+        elif self._value_x is None or not np.array_equal(x, self._value_x):
             with torch.no_grad():
                 values = self._stacked(self._tensor(x))[1]
             self._value_x, self._values = x.copy(), values.double().numpy()
@@ -58,7 +103,10 @@ class _Derivatives:
 
     def derivatives(self, x: np.ndarray) -> np.ndarray:
         if self._jac_x is None or not np.array_equal(x, self._jac_x):
-            jac, values = torch.func.jacrev(self._stacked, has_aux=True)(self._tensor(x))
+            if self.method == "jacrev":
+                jac, values = torch.func.jacrev(self._stacked, has_aux=True)(self._tensor(x))
+            else:
+                values, jac = central_jacobian(self._batch, self._tensor(x))
             self._jac_x, self._jac = x.copy(), jac.double().numpy()
             self._value_x, self._values = x.copy(), values.double().numpy()
         return self._jac
@@ -83,20 +131,27 @@ class _Derivatives:
 
 
 class GradientSolver(Solver):
-    """Constrained NLP with autograd derivatives; honours every inequality.
+    """Constrained NLP with batched central-difference derivatives; honours every inequality.
 
     Args:
         backend: ``"SLSQP"`` (default) or ``"trust-constr"``.
         iterations: maximum NLP iterations (paper: 200).
         tolerance: optimality tolerance passed to the backend.
+        derivatives: ``"central"`` (default) or ``"jacrev"`` (reverse-mode autograd,
+            5x slower on the Dubins problem; ``skillplan bench plan``'s baseline).
     """
 
     def __init__(
-        self, backend: str = "SLSQP", iterations: int = 200, tolerance: float = 1e-6
+        self,
+        backend: str = "SLSQP",
+        iterations: int = 200,
+        tolerance: float = 1e-6,
+        derivatives: str = "central",
     ) -> None:
         self.backend = check_choice("NLP backend", backend, BACKENDS)
         self.iterations = check_positive_int("iterations", iterations)
         self.tolerance = tolerance
+        self.derivatives = check_choice("derivatives", derivatives, DERIVATIVES)
 
     def _solve(
         self, problem: Problem, init: Tensor, generator: torch.Generator, progress: Progress
@@ -106,7 +161,7 @@ class GradientSolver(Solver):
                 "GradientSolver needs a deterministic (unscented) problem; a particle belief "
                 "is scored by sampling: use CEM or MPPI"
             )
-        d = _Derivatives(problem)
+        d = _Derivatives(problem, self.derivatives)
         x0 = init.detach().double().flatten().numpy()
         bounds = None
         if problem.action_bounds is not None:

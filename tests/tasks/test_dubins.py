@@ -105,6 +105,43 @@ def test_dynamics_gradients_are_finite_and_correct_near_straight(r: float) -> No
         assert torch.allclose(jac[:, 1], expected.to(D), atol=1e-12)
 
 
+def test_dynamics_without_autograd_give_the_autograd_values() -> None:
+    """The no-grad path (torch.sinc) and the autograd path (series below 1e-2) agree."""
+    car = DubinsCar(dt=0.3)
+    x = torch.tensor([c[:3] for c in CASES], dtype=D)
+    r = torch.cat([torch.tensor([c[4] for c in CASES]), torch.linspace(-0.1, 0.1, 41)]).to(D)
+    u = torch.stack([torch.full_like(r, 0.8), r], -1)
+    xs = x[torch.arange(len(r)) % len(x)]
+    with torch.no_grad():
+        fast = car(xs, u)
+    slow = car(xs.requires_grad_(), u).detach()
+    assert torch.allclose(fast, slow, atol=1e-15, rtol=0)
+
+
+@pytest.mark.parametrize(("goal", "beta"), [("uniform", 2.0), ("dirac", 0.2), ("gmm", 2.0)])
+def test_central_difference_jacobian_matches_jacrev(goal: str, beta: float) -> None:
+    """The solver's batched central differences against reverse-mode autograd at the
+    paper's settings (369 x 90), at a route seed and a random point inside the bounds."""
+    from skillplan.solvers.gradient import _Derivatives
+
+    config = dubins.Config(goal=goal, beta=beta)
+    setup = dubins.build(config)
+    problem = setup.problem
+    seed = dubins.route_seeds(config, setup)[0].actions
+    low, high = problem.action_bounds
+    gen = torch.Generator().manual_seed(3)
+    noisy = problem.clip(
+        seed + 0.2 * (high - low) * torch.randn(seed.shape, generator=gen, dtype=D)
+    )
+    for actions in (seed, noisy):
+        x = actions.flatten().numpy()
+        exact = _Derivatives(problem, "jacrev").derivatives(x)
+        fast = _Derivatives(problem, "central").derivatives(x)
+        assert exact.shape == fast.shape == (1 + 8 * (config.horizon + 1), 2 * config.horizon)
+        assert np.abs(fast - exact).max() <= 1e-8 * np.abs(exact).max()
+        assert np.abs(fast[0] - exact[0]).max() <= 1e-8 * np.abs(exact[0]).max()  # the gradient
+
+
 def test_process_noise_is_isotropic() -> None:
     noise = DubinsCar(noise_variance=0.002).process_noise(
         torch.zeros(4, 7, 3), torch.zeros(4, 1, 2)
