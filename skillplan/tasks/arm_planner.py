@@ -41,6 +41,7 @@ class ArmDynamics(Dynamics):
 
     state_dim = NUM_JOINTS
     action_dim = NUM_JOINTS
+    batch_last = True  # elementwise: the batch-last UT kernel runs MPPI's batches faster
 
     def __init__(self, robot: KukaIiwa, noise_std: float) -> None:
         if not noise_std > 0:

@@ -113,6 +113,20 @@ def test_palm_jacobian_matches_pybullet(robot, bullet):
         assert np.abs(J[b, 3:].numpy() - np.asarray(ang)).max() < 1e-6
 
 
+def test_serial_fk_matches_pytorch_kinematics(robot):
+    """The planner's closed-form serial FK (checked against PyBullet above) gives the same
+    frames, palm poses and Jacobians as pytorch-kinematics' own FK, the old path."""
+    reference = KukaIiwa(fk="pytorch_kinematics")
+    q = random_configs(robot, 64, seed=4).reshape(4, 16, 7)  # batched like sigma points
+    assert robot.fk == "serial"
+    assert torch.allclose(robot.link_transforms(q), reference.link_transforms(q), atol=1e-13)
+    assert torch.allclose(robot.palm_pose(q), reference.palm_pose(q), atol=1e-13)
+    for a, b in zip(robot.palm_jacobian(q), reference.palm_jacobian(q), strict=True):
+        assert a.shape == b.shape and torch.allclose(a, b, atol=1e-13)
+    with pytest.raises(ValueError, match="fk"):
+        KukaIiwa(fk="mujoco")
+
+
 def test_dynamics_respect_joint_limits(robot):
     dyn = ArmDynamics(robot, 1e-3)
     q = robot.upper.expand(3, 7) - 0.01
