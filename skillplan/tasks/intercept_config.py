@@ -156,7 +156,7 @@ def obstacle_violation(config: Config) -> Callable[[Tensor], Tensor]:
     discs = torch.tensor(config.obstacles, dtype=DTYPE).reshape(-1, 3)
     centres, radii = discs[:, :2], discs[:, 2] + config.agent_radius
 
-    def fn(x: Tensor) -> Tensor:
-        return radii - (x[..., None, :2] - centres).norm(dim=-1)
+    def fn(x: Tensor) -> Tensor:  # one hypot over [..., k]: faster than a norm over size 2
+        return radii - torch.hypot(x[..., 0, None] - centres[:, 0], x[..., 1, None] - centres[:, 1])
 
     return fn

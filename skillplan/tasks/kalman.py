@@ -91,10 +91,19 @@ def kalman_predict(mean: Tensor, cov: Tensor, F: Tensor, Q: Tensor) -> tuple[Ten
     Returns:
         Predicted mean ``[..., n]`` and covariance ``[..., n, n]``.
     """
+    _check_predict(mean, cov, F, Q)
+    return _predict(mean, cov, F, Q)
+
+
+def _check_predict(mean: Tensor, cov: Tensor, F: Tensor, Q: Tensor) -> None:
     n = check_event_vector("mean", mean).shape[-1]
     check_covariance("covariance", cov, n)
     check_square("F", F, n)
     _check_psd("Q", Q, n)
+
+
+def _predict(mean: Tensor, cov: Tensor, F: Tensor, Q: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`kalman_predict` without the argument checks."""
     new_cov = F @ cov @ F.mT + Q
     return mean @ F.mT, 0.5 * (new_cov + new_cov.mT)
 
@@ -135,16 +144,18 @@ def kalman_project(
 ) -> tuple[Tensor, Tensor]:
     """The belief ``0 .. steps`` steps ahead: predicts without updates (paper Sec. 8.3).
 
-    Shapes as :func:`kalman_predict`.
+    Shapes as :func:`kalman_predict`. The arguments are checked once: each predicted
+    covariance is positive definite when the input is and ``Q`` is semi-definite.
 
     Returns:
         Means ``[steps + 1, ..., n]`` and covariances ``[steps + 1, ..., n, n]``;
         index ``h`` is the belief ``h`` steps ahead (index 0 the input).
     """
     check_nonnegative_int("steps", steps)
+    _check_predict(mean, cov, F, Q)
     means, covs = [mean], [cov]
     for _ in range(steps):
-        mean, cov = kalman_predict(mean, cov, F, Q)
+        mean, cov = _predict(mean, cov, F, Q)
         means.append(mean)
         covs.append(cov)
     return torch.stack(means), torch.stack(covs)

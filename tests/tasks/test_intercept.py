@@ -15,6 +15,9 @@ from filterpy.kalman import KalmanFilter
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
+from skillplan.distributions import Gaussian
+from skillplan.losses import kl_divergence
+from skillplan.solvers import horizon_from_divergence
 from skillplan.tasks import intercept
 from skillplan.tasks.intercept_config import Config, obstacle_violation
 from skillplan.tasks.intercept_loop import adaptive_horizon
@@ -123,6 +126,35 @@ def test_projection_is_predicts_without_updates() -> None:
     torch.testing.assert_close(means[-1], Fh @ mean)
     torch.testing.assert_close(covs[-1], Fh @ cov @ Fh.T)
     torch.testing.assert_close(means[0], mean)
+
+
+def test_horizon_choice_equals_the_plain_loop_of_checked_predicts() -> None:
+    """The projection checks its arguments once and then predicts unchecked: the same
+    beliefs as calling kalman_predict step by step, and so the same adaptive horizon as
+    the plain loop over h of the KL to each projected belief."""
+    c = Config()
+    F, Q = double_integrator(c.dt)[0], white_noise_acceleration(c.dt, c.target_model_noise)
+    gen = torch.Generator().manual_seed(5)
+    agent = Gaussian(t([0.0, 0.0]), 0.01 * torch.eye(2, dtype=D))
+    for _ in range(5):
+        mean = torch.randn(4, generator=gen, dtype=D)
+        root = torch.randn(4, 4, generator=gen, dtype=D)
+        cov = 0.1 * root @ root.T + 0.01 * torch.eye(4, dtype=D)
+        means, covs = kalman_project(mean, cov, F, Q, c.horizon_max)
+        m, P, kl = mean, cov, []
+        for h in range(c.horizon_max + 1):
+            assert torch.equal(means[h], m) and torch.equal(covs[h], P)
+            kl.append(float(kl_divergence(agent, Gaussian(m[:2], P[:2, :2]))))
+            m, P = kalman_predict(m, P, F, Q)
+        plain = next(
+            h
+            for h in range(c.horizon_min, c.horizon_max + 1)
+            if horizon_from_divergence(kl[h], c.kl_far, c.horizon_min, c.horizon_max) <= h
+        )
+        batched = kl_divergence(agent, Gaussian(means[:, :2], covs[:, :2, :2])).tolist()
+        assert adaptive_horizon(batched, c) == plain
+    with pytest.raises(ValueError, match="not positive definite"):
+        kalman_project(mean, -cov, F, Q, 3)
 
 
 def test_agent_belief_is_propagated_exactly() -> None:
