@@ -1,7 +1,8 @@
 """Core benchmarks (``skillplan bench core``): batching and solver overhead.
 
 Each figure is measured in one run on this machine; ratios compare the two
-implementations on identical inputs.
+implementations on identical inputs, timed alternately (:func:`interleaved`) so that
+load changes hit both alike, and reported as medians.
 """
 
 from __future__ import annotations
@@ -9,12 +10,13 @@ from __future__ import annotations
 import os
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import torch
 from torch import Tensor
 
+from skillplan._validation import check_positive_int
 from skillplan.distributions import Gaussian
 from skillplan.planning import Problem
 from skillplan.propagation import (
@@ -60,25 +62,50 @@ class DragPointMass(Dynamics):
         return self._noise[key].expand(*x.shape, 6)
 
 
-def median_times(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
-    """Median wall time of each function; calls alternate, so load changes hit all alike."""
+def interleaved(fns: Mapping[str, Callable[[], Any]], repeats: int) -> dict[str, dict[str, Any]]:
+    """Call each function ``repeats`` times, alternating between them.
+
+    Returns:
+        Per name: ``median_s``, every wall time ``times_s``, and the last call's
+        ``result``.
+    """
+    check_positive_int("repeats", repeats)
     times: dict[str, list[float]] = {name: [] for name in fns}
+    results: dict[str, Any] = {}
     for _ in range(repeats):
         for name, fn in fns.items():
             start = time.perf_counter()
-            fn()
+            results[name] = fn()
             times[name].append(time.perf_counter() - start)
-    return {name: statistics.median(t) for name, t in times.items()}
+    return {
+        name: {"median_s": statistics.median(t), "times_s": t, "result": results[name]}
+        for name, t in times.items()
+    }
+
+
+def median_times(fns: Mapping[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
+    """Median wall time of each function over :func:`interleaved` calls."""
+    return {name: run["median_s"] for name, run in interleaved(fns, repeats).items()}
+
+
+def load_average() -> list[float]:
+    """The 1/5/15-minute load averages: timings on a shared machine need them."""
+    return [round(x, 2) for x in os.getloadavg()]
 
 
 def bench_unscented_rollout(
-    batch: int = 500, horizon: int = 100, loop_samples: int | None = None, seed: int = 0
+    batch: int = 500,
+    horizon: int = 100,
+    loop_samples: int | None = None,
+    seed: int = 0,
+    repeats: int = 5,
 ) -> dict[str, Any]:
     """Batched UT rollout of ``[B, T, 2]`` actions vs a Python loop over the ``B`` sequences.
 
     The loop runs the very same ``rollout`` on one sequence at a time (same
     arithmetic, batch size 1); ``loop_samples`` limits how many it runs (the
-    per-sequence time is then scaled to ``B``, and the report says so). From
+    per-sequence time is then scaled to ``B``, and the report says so). Both sides
+    run ``repeats`` times, alternately, and their medians are compared. From
     ``B = BATCH_LAST_MIN`` on, the batched call runs the batch-last kernel
     (``DragPointMass`` declares ``batch_last``) and each loop call the batch-1 LAPACK
     path, each the faster at its size (``batched_kernel`` in the report);
@@ -92,15 +119,20 @@ def bench_unscented_rollout(
     )
     actions = torch.randn(batch, horizon, 2, generator=gen, dtype=dtype)
     ut = UnscentedTransform(2.0)
+    n_loop = batch if loop_samples is None else min(loop_samples, batch)
     with torch.no_grad():
-        timed = median_times({"batched": lambda: rollout(belief0, actions, dyn, ut)}, 7)
-        batched_s = timed["batched"]
-        n_loop = batch if loop_samples is None else min(loop_samples, batch)
-        start = time.perf_counter()
-        looped = [rollout(belief0, actions[b], dyn, ut).means[-1] for b in range(n_loop)]
-        loop_s = (time.perf_counter() - start) * batch / n_loop
-        batched = rollout(belief0, actions[:n_loop], dyn, ut).means[:, -1]
-        max_diff = float((torch.stack(looped) - batched).abs().max())
+        runs = interleaved(
+            {
+                "batched": lambda: rollout(belief0, actions, dyn, ut).means[:n_loop, -1],
+                "loop": lambda: torch.stack(
+                    [rollout(belief0, actions[b], dyn, ut).means[-1] for b in range(n_loop)]
+                ),
+            },
+            repeats,
+        )
+    batched_s = runs["batched"]["median_s"]
+    loop_s = runs["loop"]["median_s"] * batch / n_loop
+    max_diff = float((runs["loop"]["result"] - runs["batched"]["result"]).abs().max())
     return {
         "batch": batch,
         "horizon": horizon,
@@ -108,6 +140,7 @@ def bench_unscented_rollout(
         "batched_s": batched_s,
         "loop_s": loop_s,
         "loop_sequences_timed": n_loop,
+        "repeats": repeats,
         "batched_kernel": "batch-last" if batch >= BATCH_LAST_MIN else "lapack",
         "speedup": loop_s / batched_s,
         "max_abs_difference": max_diff,
@@ -180,9 +213,9 @@ def bench_core(quick: bool = False, seed: int = 0) -> dict[str, Any]:
     The report carries the 1/5/15-minute load averages before and after: timings on a
     shared machine are only comparable within one run.
     """
-    load_before = os.getloadavg()
+    load_before = load_average()
     if quick:
-        ut = bench_unscented_rollout(batch=20, horizon=10, loop_samples=5, seed=seed)
+        ut = bench_unscented_rollout(batch=20, horizon=10, loop_samples=5, seed=seed, repeats=2)
         mppi = bench_mppi_iteration(num_samples=50, horizon=5, repeats=2, seed=seed)
     else:
         ut = bench_unscented_rollout(seed=seed)
@@ -192,5 +225,5 @@ def bench_core(quick: bool = False, seed: int = 0) -> dict[str, Any]:
         "mppi_iteration": mppi,
         "seed": seed,
         "threads": torch.get_num_threads(),
-        "load_average": {"before": load_before, "after": os.getloadavg()},
+        "load_average": {"before": load_before, "after": load_average()},
     }

@@ -35,16 +35,29 @@ def plan(
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
-    """Plan times at the paper's settings for the analytic tasks.
+    """Plan times at the paper's settings for the analytic tasks, each next to the old
+    implementation's figure from the same run (interleaved, medians).
 
     Example: skillplan bench plan --task dubins --task ball --json bench-plan.json
     """
+    import torch
+
+    from skillplan.bench import load_average
     from skillplan.tasks import TASKS, get_task
 
     seed_everything(seed)
-    names = task or list(TASKS)
-    report = {name: get_task(name).benchmark(quick=quick) for name in names}
-    emit({**report, "seed": seed}, json_path)
+    modules = {name: get_task(name) for name in task or list(TASKS)}  # unknown names fail first
+    load_before = load_average()
+    report = {name: module.benchmark(quick=quick) for name, module in modules.items()}
+    emit(
+        {
+            **report,
+            "seed": seed,
+            "threads": torch.get_num_threads(),
+            "load_average": {"before": load_before, "after": load_average()},
+        },
+        json_path,
+    )
 
 
 @bench_app.command("solve")

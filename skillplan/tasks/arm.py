@@ -35,6 +35,7 @@ component), ``plan_time_s_median``; standard deviations are population
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import statistics
 import time
@@ -46,6 +47,7 @@ import torch
 from tqdm import tqdm
 
 from skillplan._validation import check_choice, check_positive_int
+from skillplan.bench import interleaved
 from skillplan.tasks.arm_goal import (
     SUGAR_BOX_DIMS,
     Table,
@@ -330,40 +332,67 @@ def _record(
             )
 
 
-def benchmark(quick: bool = False) -> dict[str, Any]:
+def _plan_cost(robot: KukaIiwa, goal: Any, q0: torch.Tensor, config: Config, seed: int) -> float:
+    return plan_reach(robot, goal, q0, config.table, config.planner, seed)[0].cost
+
+
+def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
     """Plan time of the arm reach at the paper's settings (``skillplan bench plan``).
 
-    Plans 3 random object poses once each (``quick``: 1 pose, reduced MPPI),
-    multi-started from every component's mode (no study), the upper bound of
-    ``seeding="reachable"``'s cost; reports the median and
-    every plan's time, and the batched FK rate over a planning-sized batch
-    (500 x 15 sigma points).
+    Plans 3 random object poses (``quick``: 1 pose, reduced MPPI), multi-started from
+    every component's mode (no study), the upper bound of ``seeding="reachable"``'s
+    cost, with the serial-chain FK and with pytorch-kinematics' FK (the old
+    implementation), interleaved, ``repeats`` times per pose; reports the medians
+    over all plans, and both FK rates over a planning-sized batch (500 x 15 sigma
+    points, medians of 5 interleaved calls).
     """
     config = Config.reduced() if quick else Config()
     settings = config.planner
-    robot = KukaIiwa()
+    robots = {"serial": KukaIiwa(), "pytorch_kinematics (old)": KukaIiwa(fk="pytorch_kinematics")}
     generator = torch.Generator().manual_seed(0)
     num = 1 if quick else 3
+    repeats = 1 if quick else repeats
     positions, quats, _ = random_object_poses(num, config.table, generator, config.dims)
     base = grasp_mixture(config.dims, config.pregrasp_distance, config.position_std)
     q0 = torch.tensor(config.start_config, dtype=torch.float64)
-    times = []
+    times: dict[str, list[float]] = {name: [] for name in robots}
+    costs: dict[str, list[float]] = {name: [] for name in robots}
     for i in range(num):
-        t0 = time.perf_counter()
-        plan_reach(robot, base.transformed(positions[i], quats[i]), q0, config.table, settings, i)
-        times.append(time.perf_counter() - t0)
-    batch = robot.lower + (robot.upper - robot.lower) * torch.rand(
+        goal = base.transformed(positions[i], quats[i])
+        runs = interleaved(
+            {
+                name: functools.partial(_plan_cost, robot, goal, q0, config, i)
+                for name, robot in robots.items()
+            },
+            repeats,
+        )
+        for name, run in runs.items():
+            times[name] += run["times_s"]
+            costs[name].append(run["result"])
+    batch = robots["serial"].lower + (robots["serial"].upper - robots["serial"].lower) * torch.rand(
         (500 * 15, 7), generator=generator, dtype=torch.float64
     )
-    t0 = time.perf_counter()
     with torch.no_grad():
-        robot.palm_pose(batch)
-    fk_time = time.perf_counter() - t0
+        fk = interleaved(
+            {name: functools.partial(r.palm_pose, batch) for name, r in robots.items()}, 5
+        )
+    per_fk = {
+        name: {
+            "plan_time_s_median": statistics.median(times[name]),
+            "plan_times_s": times[name],
+            "plan_costs": costs[name],
+            "fk_configs_per_s": batch.shape[0] / fk[name]["median_s"],
+        }
+        for name in robots
+    }
+    new, old = per_fk["serial"], per_fk["pytorch_kinematics (old)"]
     return {
         "task": "arm",
-        "plan_time_s_median": statistics.median(times),
-        "plan_times_s": times,
-        "fk_configs_per_s": batch.shape[0] / fk_time,
+        "plan_time_s_median": new["plan_time_s_median"],
+        "fk_configs_per_s": new["fk_configs_per_s"],
+        "per_fk": per_fk,
+        "speedup": old["plan_time_s_median"] / new["plan_time_s_median"],
+        "repeats": repeats,
         "settings": dataclasses.asdict(settings),
         "quick": quick,
     }

@@ -26,6 +26,7 @@ fails, so the plan goes round (paper Fig. 3f).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import time
@@ -39,10 +40,10 @@ from torch import Tensor
 from torch.distributions import Distribution
 from tqdm import tqdm
 
+from skillplan.bench import interleaved
 from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import BeliefTrajectory, GaussianBelief, UnscentedTransform
 from skillplan.solvers import GradientSolver, Plan
-from skillplan.solvers.gradient import BACKENDS
 from skillplan.tasks.dubins_config import Config
 from skillplan.tasks.dubins_goals import assess, classifier_samples, gmm_modes, make_goal
 from skillplan.tasks.dubins_map import DubinsCar, DubinsWorld, follow_route, signed_distance
@@ -252,7 +253,7 @@ def solve(
     Returns:
         The kept plan, its seed route, and one record per solver run.
     """
-    solver = GradientSolver(config.backend, config.iterations)
+    solver = GradientSolver(config.backend, config.iterations, derivatives=config.derivatives)
     seeds = route_seeds(config, setup)
     free = [s for s in seeds if s.collision_free]
     attempts: list[dict[str, Any]] = []
@@ -363,28 +364,52 @@ def run(
     return report
 
 
-def benchmark(quick: bool = False) -> dict[str, Any]:
-    """Wall time per Dubins plan, SLSQP vs trust-constr (paper settings; reduced if ``quick``).
+BENCH_GOALS = ("uniform", "dirac")
 
-    One plan per backend with the uniform goal and the ``auto`` seeds, on this machine.
+
+def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
+    """Wall time per Dubins plan at the paper's settings (reduced if ``quick``).
+
+    For the uniform and the Dirac goal (``auto`` seeds): SLSQP with the batched
+    central-difference Jacobian, the same with ``torch.func.jacrev`` (the old
+    implementation) and trust-constr, each ``repeats`` times, interleaved; medians,
+    with each variant's plan outcome (they should agree).
     """
+    variants = {  # name: (backend, derivatives)
+        "SLSQP": ("SLSQP", "central"),
+        "SLSQP-jacrev (old)": ("SLSQP", "jacrev"),
+        "trust-constr": ("trust-constr", "central"),
+    }
+    make = Config.reduced if quick else Config
     results: dict[str, Any] = {}
-    for backend in BACKENDS:
-        config = (Config.reduced if quick else Config)(backend=backend)
-        report = run(config)
-        results[backend] = {
-            "wall_time_s": report["wall_time_s"],
-            "iterations": sum(a["iterations"] for a in report["attempts"]),
-            "solver_runs": len(report["attempts"]),
-            "feasible": report["feasible"],
-            "goal_reached": report["goal_reached"],
-            "cost": report["cost"],
+    for goal in BENCH_GOALS:
+        plans = {
+            name: functools.partial(run, make(goal=goal, backend=b, derivatives=d))
+            for name, (b, d) in variants.items()
         }
+        runs = interleaved(plans, 1 if quick else repeats)
+        per_variant = {name: _plan_summary(r) for name, r in runs.items()}
+        per_variant["speedup_over_jacrev"] = (
+            runs["SLSQP-jacrev (old)"]["median_s"] / runs["SLSQP"]["median_s"]
+        )
+        results[goal] = per_variant
     return {
         "task": "dubins",
         "settings": "reduced" if quick else "paper",
-        "goal": "uniform",
-        "per_plan": results,
-        "trust_constr_over_slsqp": results["trust-constr"]["wall_time_s"]
-        / results["SLSQP"]["wall_time_s"],
+        "repeats": 1 if quick else repeats,
+        "per_goal": results,
+    }
+
+
+def _plan_summary(runs: dict[str, Any]) -> dict[str, Any]:
+    report = runs["result"]
+    return {
+        "plan_s_median": runs["median_s"],
+        "plan_s": runs["times_s"],
+        "iterations": sum(a["iterations"] for a in report["attempts"]),
+        "solver_runs": len(report["attempts"]),
+        "feasible": report["feasible"],
+        "goal_reached": report["goal_reached"],
+        "homotopy": report["homotopy"],
+        "cost": report["cost"],
     }

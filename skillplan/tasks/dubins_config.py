@@ -12,7 +12,7 @@ from torch import Tensor
 
 from skillplan._validation import check_choice, check_covariance
 from skillplan.losses import LOSSES
-from skillplan.solvers.gradient import BACKENDS
+from skillplan.solvers.gradient import BACKENDS, DERIVATIVES
 from skillplan.tasks.dubins_goals import DEFAULT_PROJECTION, FINITE_SUPPORT, GOALS, box, gmm_modes
 from skillplan.tasks.dubins_map import DEFAULT_WORLD, REDUCED_WORLD, DubinsWorld
 
@@ -43,6 +43,8 @@ class Config:
         initial_variance: isotropic initial covariance (paper: 0.02).
         iterations: NLP iterations ``I`` (paper: 200).
         backend: ``"SLSQP"`` or ``"trust-constr"``.
+        derivatives: ``"central"`` (batched central differences) or ``"jacrev"``
+            (reverse-mode autograd, 5x slower: the benchmark's baseline).
         v_max: top speed, ``v in [0, v_max]`` (not given in the paper; ours).
         psi_max: steering limit, ``r in [-tan psi_max, tan psi_max]`` (ours: pi / 4).
         world: obstacles, bounds, start, goal geometry, routes.
@@ -68,6 +70,7 @@ class Config:
     initial_variance: float = 0.02
     iterations: int = 200
     backend: str = "SLSQP"
+    derivatives: str = "central"
     v_max: float = 1.0
     psi_max: float = math.pi / 4
     world: DubinsWorld = DEFAULT_WORLD
@@ -94,6 +97,7 @@ class Config:
         if self.loss == "kl" and self.goal == "dirac":
             raise ValueError("the KL divergence to a Dirac goal is infinite; use loss ce")
         check_choice("backend", self.backend, BACKENDS)
+        check_choice("derivatives", self.derivatives, DERIVATIVES)
         if not isinstance(self.world, DubinsWorld):
             raise ValueError(f"world must be a DubinsWorld, got {type(self.world).__name__}")
         for name in ("beta", "dt", "initial_variance", "v_max"):

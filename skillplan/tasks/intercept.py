@@ -80,6 +80,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from skillplan.bench import interleaved
 from skillplan.tasks.intercept_config import Config, obstacle_violation
 from skillplan.tasks.intercept_loop import Episode, simulate
 
@@ -166,27 +167,30 @@ def run(
     return summarize(episode, seed)
 
 
-def benchmark(quick: bool = False) -> dict[str, Any]:
+def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
     """MPC step rate (plan + act + filter) at the paper's settings (reduced with ``quick``).
 
-    Measured at torch's current thread count and again on one thread (restored
-    afterwards): the loop is thousands of tiny linear-algebra calls, where
-    OpenMP threads add overhead, heavily so on a busy machine.
+    On one torch thread (the CLI's default: the loop is thousands of tiny
+    linear-algebra calls, where OpenMP threads only add overhead), the loop against
+    the same loop with the projection's checks at every predict (the old
+    implementation), interleaved, ``repeats`` episodes each; medians.
     """
     config = Config.reduced() if quick else Config()
+    repeats = 1 if quick else repeats
     threads = torch.get_num_threads()
-
-    def measure() -> tuple[float, float]:
-        episode = simulate(config, seed=0)
-        times = [p.wall_time_s for p in episode.plans]
-        return len(times) / episode.wall_time_s, float(np.median(times))
-
-    rate, plan_median = measure()
     try:
         torch.set_num_threads(1)
-        rate_1, plan_median_1 = measure()
+        runs = interleaved(
+            {
+                "new": lambda: simulate(config, seed=0),
+                "old": lambda: simulate(config, seed=0, check_each_step=True),
+            },
+            repeats,
+        )
     finally:
         torch.set_num_threads(threads)
+    rates = {name: config.steps / run["median_s"] for name, run in runs.items()}
+    plans = runs["new"]["result"].plans
     return {
         "task": "intercept",
         "quick": quick,
@@ -194,11 +198,13 @@ def benchmark(quick: bool = False) -> dict[str, Any]:
         "num_samples": config.num_samples,
         "iterations_per_step": config.iterations_per_step,
         "horizon_max": config.horizon_max,
-        "torch_threads": threads,
-        "mpc_steps_per_s": rate,
-        "plan_time_s_median": plan_median,
-        "mpc_steps_per_s_1_thread": rate_1,
-        "plan_time_s_median_1_thread": plan_median_1,
+        "torch_threads": 1,
+        "repeats": repeats,
+        "mpc_steps_per_s": rates["new"],
+        "mpc_steps_per_s_old": rates["old"],
+        "speedup": rates["new"] / rates["old"],
+        "plan_time_s_median": float(np.median([p.wall_time_s for p in plans])),
+        "same_horizons": runs["new"]["result"].horizons == runs["old"]["result"].horizons,
     }
 
 

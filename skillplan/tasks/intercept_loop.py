@@ -91,8 +91,9 @@ class _ClosedLoop:
 
     H = torch.cat([torch.eye(2, dtype=DTYPE), torch.zeros(2, 2, dtype=DTYPE)], 1)
 
-    def __init__(self, config: Config, seed: int) -> None:
+    def __init__(self, config: Config, seed: int, check_each_step: bool = False) -> None:
         self.config = c = config
+        self.check_each_step = check_each_step
         A, B = double_integrator(c.dt)
         self.dynamics = LinearDynamics(A, B, white_noise_acceleration(c.dt, c.agent_noise))
         self.F = A  # the target is a double integrator with zero acceleration
@@ -137,7 +138,9 @@ class _ClosedLoop:
         """Adaptive horizon: shortest ``h`` whose own divergence asks for no more (module doc)."""
         c = self.config
         # kept for :meth:`problem`, which MPC calls next with the chosen horizon
-        self.projected = kalman_project(self.mean, self.cov, self.F, self.Q, c.horizon_max)
+        self.projected = kalman_project(
+            self.mean, self.cov, self.F, self.Q, c.horizon_max, self.check_each_step
+        )
         means, covs = self.projected
         agent = Gaussian(self.agent[:2], self.self_cov[:2, :2])
         kl = kl_divergence(agent, Gaussian(means[:, :2], covs[:, :2, :2])).tolist()
@@ -179,14 +182,17 @@ class _ClosedLoop:
         return False
 
 
-def simulate(config: Config, *, seed: int = 0, progress: bool = False) -> Episode:
+def simulate(
+    config: Config, *, seed: int = 0, progress: bool = False, check_each_step: bool = False
+) -> Episode:
     """Run the closed loop: plan (MPPI in MPC), act, observe, filter; ``config.steps`` times.
 
     The world noise (agent motion, observations) and the MPPI samples come from
-    two independent streams derived from ``seed``.
+    two independent streams derived from ``seed``. ``check_each_step`` runs the
+    projection's argument checks at every predict (the benchmark's baseline).
     """
     world_seed, solver_seed = (int(s) for s in np.random.SeedSequence(seed).generate_state(2))
-    loop = _ClosedLoop(config, world_seed)
+    loop = _ClosedLoop(config, world_seed, check_each_step)
     c = config
 
     def mppi(step: int) -> MPPI:

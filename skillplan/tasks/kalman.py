@@ -140,12 +140,14 @@ def kalman_update(
 
 
 def kalman_project(
-    mean: Tensor, cov: Tensor, F: Tensor, Q: Tensor, steps: int
+    mean: Tensor, cov: Tensor, F: Tensor, Q: Tensor, steps: int, check_each_step: bool = False
 ) -> tuple[Tensor, Tensor]:
     """The belief ``0 .. steps`` steps ahead: predicts without updates (paper Sec. 8.3).
 
     Shapes as :func:`kalman_predict`. The arguments are checked once: each predicted
-    covariance is positive definite when the input is and ``Q`` is semi-definite.
+    covariance is positive definite when the input is and ``Q`` is semi-definite
+    (``check_each_step``: checked before every predict, the old path, 2.5x slower;
+    the benchmark's baseline).
 
     Returns:
         Means ``[steps + 1, ..., n]`` and covariances ``[steps + 1, ..., n, n]``;
@@ -154,8 +156,9 @@ def kalman_project(
     check_nonnegative_int("steps", steps)
     _check_predict(mean, cov, F, Q)
     means, covs = [mean], [cov]
+    predict = kalman_predict if check_each_step else _predict
     for _ in range(steps):
-        mean, cov = _predict(mean, cov, F, Q)
+        mean, cov = predict(mean, cov, F, Q)
         means.append(mean)
         covs.append(cov)
     return torch.stack(means), torch.stack(covs)

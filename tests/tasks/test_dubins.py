@@ -395,7 +395,12 @@ def test_paper_settings() -> None:
 
 
 @pytest.mark.slow
-def test_benchmark_reports_both_backends() -> None:
+def test_benchmark_reports_every_variant_with_the_same_outcome() -> None:
     result = dubins.benchmark(quick=True)
-    assert set(result["per_plan"]) == {"SLSQP", "trust-constr"}
-    assert all(r["wall_time_s"] > 0 for r in result["per_plan"].values())
+    for per_goal in result["per_goal"].values():
+        plans = {k: v for k, v in per_goal.items() if isinstance(v, dict)}
+        assert {"SLSQP", "SLSQP-jacrev (old)", "trust-constr"} <= set(plans)
+        assert all(r["plan_s_median"] > 0 and r["feasible"] for r in plans.values())
+        new, old = plans["SLSQP"], plans["SLSQP-jacrev (old)"]
+        assert new["iterations"] == old["iterations"] and new["homotopy"] == old["homotopy"]
+        assert new["cost"] == pytest.approx(old["cost"], rel=1e-6)
