@@ -47,7 +47,13 @@ def dubins(
     iterations: Annotated[
         int | None, typer.Option(help="NLP iterations (default: 200, the paper's; 60 reduced).")
     ] = None,
-    backend: Annotated[str, typer.Option(help="NLP backend: SLSQP or trust-constr.")] = "SLSQP",
+    backend: Annotated[
+        str,
+        typer.Option(
+            help="NLP backend: SLSQP or trust-constr (SciPy), snopt or ipopt (Drake, "
+            "multiple shooting; pip install 'skillplan[drake]')."
+        ),
+    ] = "SLSQP",
     init_route: Annotated[
         str,
         typer.Option(
@@ -87,12 +93,16 @@ def dubins(
       skillplan plan dubins --goal gmm --projection M --rerun gmm.rrd
 
       skillplan plan dubins --goal gmm --init-mode 1 --backend trust-constr
+
+      skillplan plan dubins --goal uniform --backend snopt
     """
     from skillplan.cli.common import seed_everything
     from skillplan.tasks.dubins import Config, run
 
     if check_device(device).type != "cpu":
-        raise ValueError("the dubins task runs on the CPU (its NLP backends are SciPy's)")
+        raise ValueError(
+            "the dubins task runs on the CPU (its NLP backends are SciPy's and Drake's)"
+        )
     cov = _numbers("--goal-cov", goal_cov, 4)
     settings: dict[str, Any] = {
         "goal": goal,

@@ -3,7 +3,9 @@
 The gradient of the objective and the Jacobian of every inequality constraint come
 from batched central differences through the unscented rollout (or autograd,
 ``derivatives="jacrev"``); SciPy's SLSQP (default) or trust-constr solves the NLP
-``min_U J(U) s.t. g(U) <= 0, u_min <= U <= u_max``.
+``min_U J(U) s.t. g(U) <= 0, u_min <= U <= u_max``. The ``snopt`` and ``ipopt``
+backends solve the multiple-shooting form of the same problem through Drake
+(:mod:`skillplan.solvers.drake`).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from skillplan._validation import check_choice, check_positive_int
 from skillplan.planning import Problem
 from skillplan.solvers.base import Progress, Solver, SolverResult
 
-BACKENDS = ("SLSQP", "trust-constr")
+BACKENDS = ("SLSQP", "trust-constr", "snopt", "ipopt")
 DERIVATIVES = ("central", "jacrev")
 
 # Step of the central differences relative to max(1, |x_i|). The fourth-order stencil
@@ -31,27 +33,30 @@ _STEP = 1e-4
 
 
 def central_jacobian(fn: Callable[[Tensor], Tensor], x: Tensor) -> tuple[Tensor, Tensor]:
-    """Value ``[k]`` and Jacobian ``[k, n]`` of ``fn: [B, n] -> [B, k]`` at ``x [n]`` by
+    """Values ``[S, k]`` and Jacobians ``[S, k, n]`` of ``S`` independent blocks by
     fourth-order central differences.
 
-    ``f' = (4 D(h) - D(2 h)) / 3`` with ``D(h) = (f(x + h) - f(x - h)) / 2 h``, the
-    truncation error ``O(h^4)``; ``x`` and its ``4 n`` displaced copies go through
-    ``fn`` as one batch (no autograd). The step ``h_i = 1e-4 max(1, |x_i|)`` is made
-    exactly representable by dividing by the difference of the displaced points.
+    ``fn: [B, S, n] -> [B, S, k]`` maps each block ``s`` of its input to block ``s``
+    of its output (``S = 1`` for a plain function); ``x [S, n]``. Input ``i`` of every
+    block is displaced at once, so ``x`` and its ``4 n`` displaced copies go through
+    ``fn`` as one batch (no autograd). ``f' = (4 D(h) - D(2 h)) / 3`` with
+    ``D(h) = (f(x + h) - f(x - h)) / 2 h``, the truncation error ``O(h^4)``; the step
+    ``h = 1e-4 max(1, |x|)`` is made exactly representable by dividing by the
+    difference of the displaced points.
     """
-    n = x.numel()
+    n = x.shape[-1]
     h = _STEP * x.abs().clamp_min(1.0)
-    displaced = torch.stack([x + h, x - h, x + 2 * h, x - 2 * h])  # [4, n]
-    points = x.expand(4 * n + 1, n).clone()
+    displaced = torch.stack([x + h, x - h, x + 2 * h, x - 2 * h])  # [4, S, n]
+    points = x.expand(4 * n + 1, *x.shape).clone()  # [4 n + 1, S, n]
     index = torch.arange(n)
     for k in range(4):
-        points[1 + k * n + index, index] = displaced[k]
+        points[1 + k * n + index, :, index] = displaced[k].T
     with torch.no_grad():
-        out = fn(points)
-    moved = out[1:].unflatten(0, (4, n))  # [4, n, k]
-    near = (moved[0] - moved[1]) / (displaced[0] - displaced[1])[:, None]
-    far = (moved[2] - moved[3]) / (displaced[2] - displaced[3])[:, None]
-    return out[0], ((4 * near - far) / 3).T
+        out = fn(points)  # [4 n + 1, S, k]
+    moved = out[1:].unflatten(0, (4, n))  # [4, n, S, k]
+    near = (moved[0] - moved[1]) / (displaced[0] - displaced[1]).T[..., None]
+    far = (moved[2] - moved[3]) / (displaced[2] - displaced[3]).T[..., None]
+    return out[0], ((4 * near - far) / 3).permute(1, 2, 0)
 
 
 class _Derivatives:
@@ -106,7 +111,10 @@ class _Derivatives:
             if self.method == "jacrev":
                 jac, values = torch.func.jacrev(self._stacked, has_aux=True)(self._tensor(x))
             else:
-                values, jac = central_jacobian(self._batch, self._tensor(x))
+                values, jac = central_jacobian(
+                    lambda p: self._batch(p[:, 0]).unsqueeze(1), self._tensor(x)[None]
+                )
+                values, jac = values[0], jac[0]
             self._jac_x, self._jac = x.copy(), jac.double().numpy()
             self._value_x, self._values = x.copy(), values.double().numpy()
         return self._jac
@@ -134,7 +142,9 @@ class GradientSolver(Solver):
     """Constrained NLP with batched central-difference derivatives; honours every inequality.
 
     Args:
-        backend: ``"SLSQP"`` (default) or ``"trust-constr"``.
+        backend: ``"SLSQP"`` (default), ``"trust-constr"`` (single shooting, SciPy),
+            ``"snopt"`` or ``"ipopt"`` (multiple shooting, Drake; ``iterations`` then
+            counts derivative evaluations).
         iterations: maximum NLP iterations (paper: 200).
         tolerance: optimality tolerance passed to the backend.
         derivatives: ``"central"`` (default) or ``"jacrev"`` (reverse-mode autograd,
@@ -161,6 +171,13 @@ class GradientSolver(Solver):
                 "GradientSolver needs a deterministic (unscented) problem; a particle belief "
                 "is scored by sampling: use CEM or MPPI"
             )
+        if self.backend in ("snopt", "ipopt"):
+            from skillplan.solvers.drake import solve_multiple_shooting
+
+            actions, costs, evaluations, status = solve_multiple_shooting(
+                problem, init.detach(), self.backend, self.iterations, self.tolerance
+            )
+            return SolverResult(problem.clip(actions), costs, evaluations, status)
         d = _Derivatives(problem, self.derivatives)
         x0 = init.detach().double().flatten().numpy()
         bounds = None

@@ -9,7 +9,8 @@ cross-entropy in the I- or M-projection (paper eq. 20a). Collision constraints
 where ``sdf`` is the world's signed distance (the minimum over the discs, so one
 row per point stands for one row per disc); the mean also stays within the
 workspace (eq. 20c). The NLP is solved by :class:`~skillplan.solvers.GradientSolver`
-(SLSQP by default, trust-constr as the second backend; the paper used SNOPT).
+(SLSQP by default, trust-constr as the second backend; SNOPT, the paper's solver, and
+IPOPT through Drake in the multiple-shooting form).
 
 Initialisation: the solver is local, so the homotopy class of a plan is the one of
 its seed. Each route of the world (through the gap, above the upper disc) gives a
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib.util
 import math
 import os
 import time
@@ -372,14 +374,17 @@ def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
 
     For the uniform and the Dirac goal (``auto`` seeds): SLSQP with the batched
     central-difference Jacobian, the same with ``torch.func.jacrev`` (the old
-    implementation) and trust-constr, each ``repeats`` times, interleaved; medians,
-    with each variant's plan outcome (they should agree).
+    implementation), trust-constr, and SNOPT and IPOPT (multiple shooting) when
+    Drake is installed, each ``repeats`` times, interleaved; medians, with each
+    variant's plan outcome.
     """
     variants = {  # name: (backend, derivatives)
         "SLSQP": ("SLSQP", "central"),
         "SLSQP-jacrev (old)": ("SLSQP", "jacrev"),
         "trust-constr": ("trust-constr", "central"),
     }
+    if importlib.util.find_spec("pydrake") is not None:
+        variants.update({"snopt": ("snopt", "central"), "ipopt": ("ipopt", "central")})
     make = Config.reduced if quick else Config
     results: dict[str, Any] = {}
     for goal in BENCH_GOALS:

@@ -42,7 +42,8 @@ class Config:
         noise_variance: isotropic process noise (paper: 0.002).
         initial_variance: isotropic initial covariance (paper: 0.02).
         iterations: NLP iterations ``I`` (paper: 200).
-        backend: ``"SLSQP"`` or ``"trust-constr"``.
+        backend: ``"SLSQP"`` or ``"trust-constr"`` (SciPy), ``"snopt"`` or ``"ipopt"``
+            (Drake, multiple shooting: :mod:`skillplan.solvers.drake`).
         derivatives: ``"central"`` (batched central differences) or ``"jacrev"``
             (reverse-mode autograd, 5x slower: the benchmark's baseline).
         v_max: top speed, ``v in [0, v_max]`` (not given in the paper; ours).
