@@ -2,8 +2,8 @@
 
 The robot is ``pybullet_data/kuka_iiwa/model.urdf``, parsed by pytorch-kinematics
 (``build_serial_chain_from_urdf``). FK runs the serial chain directly
-(:class:`SerialChainFK`: one rotation per joint, written in closed form, about 10x
-faster than pytorch-kinematics' general tree traversal at planning batch sizes);
+(:class:`SerialChainFK`: one constant product and one closed-form z rotation per
+joint, several times faster than pytorch-kinematics' general tree traversal);
 ``KukaIiwa(fk="pytorch_kinematics")`` runs the library's own FK, the benchmark's
 baseline. A fixed *palm frame* stands in for the hand:
 ``link_7`` translated by :data:`PALM_OFFSET` along its z axis (the flange face is
@@ -54,14 +54,14 @@ def matrix_to_pose(T: Tensor) -> Tensor:
 
 
 class SerialChainFK:
-    """Forward kinematics of a serial chain of revolute joints, batched.
+    """Forward kinematics of a serial chain of revolute joints about their frames' z axes.
 
-    Frame ``f`` of the chain is ``T_f = T_{f-1} S_f Rot(a_f, q_{j(f)})`` (``S_f`` the
-    fixed offset from the URDF, ``a_f`` the joint axis; a fixed frame has no
-    rotation), exactly as pytorch-kinematics composes it. With Rodrigues' formula
-    ``S Rot(a, q) = S + sin(q) S K + (1 - cos q) S K^2`` (``K`` the cross-product
-    matrix of ``a``), the three constant matrices per frame are precomputed and each
-    frame costs one batched ``3 x 3`` product.
+    Frame ``f`` of the chain is ``T_f = T_{f-1} S_f Rz(q_{j(f)})`` (``S_f`` the fixed
+    offset from the URDF; a fixed frame has no rotation), exactly as
+    pytorch-kinematics composes it. Per frame, ``R_{f-1} S_f`` is one matrix product
+    with a constant (folded into a single GEMM over the batch), and the joint
+    rotation mixes its first two columns: ``(c m_0 + s m_1, c m_1 - s m_0, m_2)``.
+    Every iiwa joint turns about its own z axis; other chains are refused.
 
     Args:
         chain: a pytorch-kinematics ``SerialChain`` (its parsed offsets and axes).
@@ -70,44 +70,48 @@ class SerialChainFK:
     def __init__(self, chain: pk.SerialChain) -> None:
         static = chain._static_offsets  # [F, 4, 4], the URDF's origins
         types = chain.joint_type_indices.tolist()  # 0 fixed, 1 revolute
-        if any(t not in (0, 1) for t in types) or chain._direct_parent_idx.tolist() != list(
-            range(-1, len(types) - 1)
-        ):
-            raise ValueError("SerialChainFK needs a serial chain of fixed and revolute joints")
-        self.offsets = static[:, :3, 3]  # [F, 3]
-        rot = static[:, :3, :3]
         axes = chain.axes[chain._joint_indices_clamped]  # [F, 3]
-        zero = torch.zeros_like(axes[:, 0])
-        a0, a1, a2 = axes.unbind(-1)
-        K = torch.stack([zero, -a2, a1, a2, zero, -a0, -a1, a0, zero], -1).unflatten(-1, (3, 3))
+        z = torch.tensor([0.0, 0.0, 1.0], dtype=axes.dtype)
+        serial = chain._direct_parent_idx.tolist() == list(range(-1, len(types) - 1))
+        if not serial or any(
+            t not in (0, 1) or (t == 1 and not torch.equal(a, z))
+            for t, a in zip(types, axes, strict=True)
+        ):
+            raise ValueError(
+                "SerialChainFK needs a serial chain of fixed and z-axis revolute joints"
+            )
+        self.offsets = static[:, :3, 3].contiguous()  # [F, 3]
+        self.rotations = static[:, :3, :3].contiguous()  # [F, 3, 3]
         self.revolute = [t == 1 for t in types]
         self.joint = chain._joint_indices_clamped.tolist()
-        self.terms = torch.stack([rot, rot @ K, rot @ K @ K], 1)  # [F, 3, 3, 3]
 
     def __call__(self, q: Tensor, last: bool = False) -> tuple[Tensor, Tensor]:
         """Rotations ``[F, B, 3, 3]`` and positions ``[F, B, 3]`` of every frame for
         joint angles ``q [B, J]`` (``last``: of the last frame only, ``[B, 3, 3]``, ``[B, 3]``)."""
-        sines = torch.sin(q)[..., None, None].unbind(1)  # J x [B, 1, 1]
-        versines = (1 - torch.cos(q))[..., None, None].unbind(1)
-        R = p = None
-        rotations, positions = [], []
-        for f, revolute in enumerate(self.revolute):
-            base, first, second = self.terms[f]
-            local = base
-            if revolute:
-                j = self.joint[f]
-                local = torch.addcmul(torch.addcmul(base, sines[j], first), versines[j], second)
-            if R is None or p is None:  # the root frame
-                R = local.expand(q.shape[0], 3, 3)
-                p = self.offsets[f].expand(q.shape[0], 3)
-            else:
-                p = p + R @ self.offsets[f]
-                R = R @ local
+        B = q.shape[0]
+        cos, sin = torch.cos(q)[..., None].unbind(1), torch.sin(q)[..., None].unbind(1)  # [B, 1]
+        R = self.rotations[0].expand(B, 3, 3)
+        p = self.offsets[0].expand(B, 3)
+        if self.revolute[0]:
+            R = self._turn(R.contiguous(), cos[self.joint[0]], sin[self.joint[0]])
+        rotations, positions = [R], [p]
+        for f in range(1, len(self.revolute)):
+            p = p + R @ self.offsets[f]
+            R = R @ self.rotations[f]
+            if self.revolute[f]:
+                R = self._turn(R, cos[self.joint[f]], sin[self.joint[f]])
             if not last:
                 rotations.append(R)
                 positions.append(p)
-        assert R is not None and p is not None
         return (R, p) if last else (torch.stack(rotations), torch.stack(positions))
+
+    @staticmethod
+    def _turn(M: Tensor, c: Tensor, s: Tensor) -> Tensor:
+        """``M Rz(q)`` for ``M [B, 3, 3]`` and ``cos q``, ``sin q`` ``[B, 1]``."""
+        m0, m1 = M[..., 0], M[..., 1]
+        return torch.stack(
+            [torch.addcmul(m0 * c, m1, s), torch.addcmul(m1 * c, m0, s, value=-1), M[..., 2]], -1
+        )
 
 
 def _transform(R: Tensor, p: Tensor) -> Tensor:
