@@ -217,8 +217,7 @@ class KukaIiwa:
         R, p = self.serial(flat)  # [8, B, 3, 3], [8, B, 3]
         T = _transform(R[-1], p[-1] + R[-1] @ self.palm_offset)
         joints = self.serial.revolute.index(True)
-        axis = self.chain.axes[0]  # every iiwa joint turns about its frame's z
-        z = (R[joints:] @ axis).movedim(0, -1)  # [B, 3, 7]
+        z = R[joints:, :, :, 2].movedim(0, -1)  # each joint's z axis in the world, [B, 3, 7]
         lever = (T[:, None, :3, 3] - p[joints:].movedim(0, 1)).mT  # [B, 3, 7]
         J = torch.cat([torch.linalg.cross(z, lever, dim=-2), z], -2)
         return J.reshape(*batch, 6, NUM_JOINTS), T.reshape(*batch, 4, 4)

@@ -373,27 +373,26 @@ def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
     """Wall time per Dubins plan at the paper's settings (reduced if ``quick``).
 
     For the uniform and the Dirac goal (``auto`` seeds): SLSQP with the batched
-    central-difference Jacobian, the same with ``torch.func.jacrev`` (the old
-    implementation), trust-constr, and SNOPT and IPOPT (multiple shooting) when
-    Drake is installed, each ``repeats`` times, interleaved; medians, with each
-    variant's plan outcome.
+    central-difference Jacobian against the same with ``torch.func.jacrev`` (the old
+    implementation), ``repeats`` times each, interleaved; then, side by side, one
+    plan each with trust-constr and, when Drake is installed, SNOPT and IPOPT
+    (multiple shooting). Medians, with each variant's plan outcome.
     """
-    variants = {  # name: (backend, derivatives)
-        "SLSQP": ("SLSQP", "central"),
-        "SLSQP-jacrev (old)": ("SLSQP", "jacrev"),
-        "trust-constr": ("trust-constr", "central"),
-    }
+    compared = {"SLSQP": ("SLSQP", "central"), "SLSQP-jacrev (old)": ("SLSQP", "jacrev")}
+    others = {"trust-constr": ("trust-constr", "central")}
     if importlib.util.find_spec("pydrake") is not None:
-        variants.update({"snopt": ("snopt", "central"), "ipopt": ("ipopt", "central")})
+        others.update({"snopt": ("snopt", "central"), "ipopt": ("ipopt", "central")})
     make = Config.reduced if quick else Config
+    repeats = 1 if quick else repeats
     results: dict[str, Any] = {}
     for goal in BENCH_GOALS:
         plans = {
             name: functools.partial(run, make(goal=goal, backend=b, derivatives=d))
-            for name, (b, d) in variants.items()
+            for name, (b, d) in (compared | others).items()
         }
-        runs = interleaved(plans, 1 if quick else repeats)
-        per_variant = {name: _plan_summary(r) for name, r in runs.items()}
+        runs = interleaved({k: plans[k] for k in compared}, repeats)
+        runs |= interleaved({k: plans[k] for k in others}, 1)
+        per_variant: dict[str, Any] = {name: _plan_summary(r) for name, r in runs.items()}
         per_variant["speedup_over_jacrev"] = (
             runs["SLSQP-jacrev (old)"]["median_s"] / runs["SLSQP"]["median_s"]
         )
@@ -401,7 +400,7 @@ def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
     return {
         "task": "dubins",
         "settings": "reduced" if quick else "paper",
-        "repeats": 1 if quick else repeats,
+        "repeats": repeats,
         "per_goal": results,
     }
 
