@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 from scipy import optimize
+from threadpoolctl import threadpool_limits
 from torch import Tensor
 
 from skillplan._validation import check_choice, check_positive_int
@@ -209,16 +210,19 @@ class GradientSolver(Solver):
                 if num_constraints
                 else []
             )
-        result = optimize.minimize(
-            d.cost,
-            x0,
-            jac=d.gradient,
-            method=self.backend,
-            bounds=bounds,
-            constraints=constraints,
-            options=options,
-            callback=record,
-        )
+        # The QP's BLAS calls are small: a second BLAS thread on a busy core made the
+        # Dubins plan 2.7x slower (8.3 s against 3.1 s at load 5), so one it is.
+        with threadpool_limits(1, user_api="blas"):
+            result = optimize.minimize(
+                d.cost,
+                x0,
+                jac=d.gradient,
+                method=self.backend,
+                bounds=bounds,
+                constraints=constraints,
+                options=options,
+                callback=record,
+            )
         actions = torch.as_tensor(result.x, dtype=problem.dtype).reshape(d.shape)
         info = {
             "status": int(result.status),
