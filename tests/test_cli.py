@@ -49,6 +49,19 @@ def test_bench_core_quick_writes_a_report(tmp_path):
     assert report["seed"] == 0
 
 
+def test_bench_plan_quick_reports_old_and_new_with_the_load(tmp_path):
+    out = tmp_path / "bench.json"
+    result = runner.invoke(
+        app, ["bench", "plan", "--quick", "--task", "intercept", "--json", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    report = json.loads(out.read_text())
+    assert set(report["load_average"]) == {"before", "after"} and report["threads"] >= 1
+    rates = report["intercept"]
+    assert rates["mpc_steps_per_s"] > 0 and rates["mpc_steps_per_s_old"] > 0
+    assert rates["same_horizons"]
+
+
 def test_value_errors_exit_2_with_one_line():
     """Through the real console entry point: one line on stderr, exit code 2."""
     code = (

@@ -173,6 +173,17 @@ def test_bad_solver_input_raises():
         Problem(problem.dynamics, problem.initial_belief, problem.goal, 0)
 
 
+def test_drake_backends_without_drake_name_the_extra(monkeypatch):
+    """Without Drake installed, snopt and ipopt fail with a ValueError naming the extra."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pydrake", None)
+    monkeypatch.setitem(sys.modules, "pydrake.solvers", None)
+    for backend in ("snopt", "ipopt"):
+        with pytest.raises(ValueError, match=r"need Drake: pip install 'skillplan\[drake\]'"):
+            GradientSolver(backend=backend).solve(quadratic_problem())
+
+
 def test_sigma_point_loss_refuses_a_negative_centre_weight():
     """w_0 = 1 - n / beta^2 < 0 would reward low goal density at the mean."""
     from skillplan.propagation import UnscentedTransform
