@@ -27,10 +27,11 @@ def _collect_command(manifest: dict, data: Path) -> str:
         f"--shard-size {manifest['shard_size']} --noops {manifest['noops_per_push']} "
         f"--pusher {scene['pusher']} --seed {manifest['seed']}"
     ) + (f" --focus {focus}" if focus else "")
-    if "object" in scene:  # any object but the shipped bottle: the dataset's own copy
+    if "object" in scene:  # a shipped object by name, any other by the dataset's own copy
         from skillplan.skills.dataset import OBJECT_FILE
+        from skillplan.skills.object_geometry import shipped_name
 
-        command += f" --object {data / OBJECT_FILE}"
+        command += f" --object {shipped_name(scene['object']) or data / OBJECT_FILE}"
     return command
 
 

@@ -24,7 +24,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from skillplan.skills.objects import ObjectSpec, load_object, mesh_identity, object_mesh
 
-__all__ = ["ObjectGeometry", "RestingPose", "classify_poses", "stable_poses"]
+__all__ = [
+    "ObjectGeometry",
+    "RestingPose",
+    "classify_poses",
+    "recorded_identity",
+    "shipped_name",
+    "stable_poses",
+]
 
 NAMED_POSE_TOLERANCE_DEG = 10.0
 """A named pose's down direction must lie this close to a stable pose's."""
@@ -261,6 +268,26 @@ class ObjectGeometry:
             raise ValueError(f"down must be a non-zero direction [x, y, z], got {d.tolist()}")
         normals = np.stack([p.normal for p in self.poses])
         return int((normals @ (d / np.linalg.norm(d))).argmax())
+
+
+def recorded_identity(spec: ObjectSpec) -> dict[str, object]:
+    """What a dataset records of an object: :meth:`ObjectGeometry.identity`, the named
+    poses and the pose threshold (everything that changes the pushes collected)."""
+    return {
+        **ObjectGeometry.load(spec).identity(),
+        "pose_threshold": spec.pose_threshold,
+        "poses": {name: list(down) for name, down in spec.poses},
+    }
+
+
+def shipped_name(recorded: dict[str, object]) -> str | None:
+    """The name of the shipped object a dataset recorded (:func:`recorded_identity`), if any."""
+    from skillplan._paths import OBJECTS_DIR
+
+    for path in sorted(OBJECTS_DIR.glob("*.toml")):
+        if recorded_identity(load_object(path)) == recorded:
+            return path.stem
+    return None
 
 
 @functools.lru_cache(maxsize=16)

@@ -35,7 +35,7 @@ from skillplan.skills._pybullet import pb
 from skillplan.skills.bottle import BottleSpec
 from skillplan.skills.dataset import OBJECT_FILE
 from skillplan.skills.noop import SweptVolumeCheck
-from skillplan.skills.object_geometry import ObjectGeometry, classify_poses
+from skillplan.skills.object_geometry import ObjectGeometry, classify_poses, recorded_identity
 from skillplan.skills.objects import ObjectSpec, load_object
 from skillplan.skills.pushers import Pusher, SpherePusher, push_profile
 from skillplan.skills.sampling import PushSample, PushSampling
@@ -143,7 +143,7 @@ class SceneConfig:
         if self.object.mass is not None and replace(self.object, mass=shipped.mass) == shipped:
             data["bottle"] = asdict(BottleSpec(mass=self.object.mass))
         else:
-            data["object"] = _object_identity(self.object)
+            data["object"] = recorded_identity(self.object)
         return data
 
     @classmethod
@@ -181,15 +181,6 @@ def dataset_scene(root: str | Path, manifest: dict[str, Any]) -> SceneConfig:
     return SceneConfig.from_dict(scene, obj)
 
 
-def _object_identity(obj: ObjectSpec) -> dict[str, Any]:
-    """Mesh identity, physical properties and resting-pose settings of ``obj``."""
-    return {
-        **ObjectGeometry.load(obj).identity(),
-        "pose_threshold": obj.pose_threshold,
-        "poses": {name: list(down) for name, down in obj.poses},
-    }
-
-
 def _recorded_object(data: dict[str, Any], obj: ObjectSpec | None) -> ObjectSpec:
     """The object of a :meth:`SceneConfig.identity`: the bottle's dimensions or ``obj``."""
     if "bottle" in data:
@@ -203,7 +194,7 @@ def _recorded_object(data: dict[str, Any], obj: ObjectSpec | None) -> ObjectSpec
     recorded = data["object"]
     if obj is None:
         raise ValueError(f"object {recorded['name']}: its object file is needed to rebuild it")
-    have = _object_identity(obj)
+    have = recorded_identity(obj)
     differ = sorted(k for k, v in have.items() if k != "name" and recorded.get(k) != v)
     if differ:
         raise ValueError(f"object {obj.mesh} is not the recorded object (differs in {differ})")

@@ -217,3 +217,27 @@ def test_solve_finds_the_shipped_model_for_the_scenes_object(tmp_path):
     assert shipped_model(ObjectGeometry.load("bottle")) == DEFAULT_MODEL
     with pytest.raises(ValueError, match="no shipped model is for object carton"):
         shipped_model(ObjectGeometry.load(write_carton(tmp_path)))
+
+
+def test_the_shipped_carton_model_matches_its_card():
+    """The second shipped object: its model is for its mesh, and the card's App. E.3
+    topple-frequency comparison (fresh middle pushes) holds."""
+    from skillplan.skills.checkpoint import card_path, load_model, read_card
+
+    geometry = ObjectGeometry.load("carton")
+    path = shipped_model(geometry)
+    model, card = load_model(path, kind="mdn"), read_card(path)
+    assert card_path(path).name == "push-carton-mdn3.json"
+    assert card["object"]["mesh_sha256"] == geometry.digest and card["object"]["mass"] == 0.35
+    assert card["commands"]["collect"].endswith("--focus 0.3333 --object carton")
+    assert model.spec.components == 3 and model.mirror  # the box is mirror symmetric in y
+    fresh = card["middle_fresh"]
+    assert fresh["pushes"] >= 100 and abs(fresh["topple_gap"]) <= 3 * fresh["topple_gap_se"] + 0.05
+    assert [p.name for p in geometry.poses] == [
+        "upright",
+        "front",
+        "back",
+        "left",
+        "right",
+        "inverted",
+    ]
