@@ -22,7 +22,14 @@ import torch
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
-from skillplan.skills.objects import ObjectSpec, load_object, mesh_identity, object_mesh
+from skillplan._paths import OBJECTS_DIR
+from skillplan.skills.objects import (
+    ObjectSpec,
+    load_mesh,
+    load_object,
+    mesh_identity,
+    object_mesh,
+)
 
 __all__ = [
     "ObjectGeometry",
@@ -282,8 +289,6 @@ def recorded_identity(spec: ObjectSpec) -> dict[str, object]:
 
 def shipped_name(recorded: dict[str, object]) -> str | None:
     """The name of the shipped object a dataset recorded (:func:`recorded_identity`), if any."""
-    from skillplan._paths import OBJECTS_DIR
-
     for path in sorted(OBJECTS_DIR.glob("*.toml")):
         if recorded_identity(load_object(path)) == recorded:
             return path.stem
@@ -292,8 +297,6 @@ def shipped_name(recorded: dict[str, object]) -> str | None:
 
 @functools.lru_cache(maxsize=16)
 def _file_identity(path: Path) -> str:
-    from skillplan.skills.objects import load_mesh
-
     return mesh_identity(load_mesh(path, watertight=False))
 
 
