@@ -71,6 +71,40 @@ def test_unknown_option_is_a_usage_error():
     assert result.exit_code == 2
 
 
+USAGE_ERRORS = [
+    (["solve", "--particles", "abc"], "Invalid value for '--particles'"),
+    (["train", "--out", "m.safetensors"], "Missing option '--data'"),
+    (["plan", "ball", "--no-such-option"], "No such option: --no-such-option"),
+    (["plan", "ball", "--goal-cov", "1", "2"], "'--goal-cov' requires 4 arguments"),
+    (["collect", "--out"], "'--out' requires an argument"),
+    (["plan", "nonsense"], "No such command 'nonsense'"),
+]
+
+
+def test_usage_errors_exit_2_with_one_line():
+    """Click's usage errors through the real entry point: one line naming the flag, not a box."""
+    from tests.tasks.check import _CLI_ERRORS_SCRIPT
+
+    cases = [args for args, _ in USAGE_ERRORS]
+    script = _CLI_ERRORS_SCRIPT.format(cases=cases, command=[])
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True
+    )
+    results = json.loads(proc.stdout.strip().splitlines()[-1])
+    for (code, err), (args, message) in zip(results, USAGE_ERRORS, strict=True):
+        assert code == 2, (args, err)
+        assert err.count("\n") == 1 and err.startswith("skillplan: error: "), (args, err)
+        assert message in err, (args, err)
+
+
+def test_bare_group_still_prints_its_help():
+    proc = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", "plan"], capture_output=True, text=True
+    )
+    assert proc.returncode == 2 and "ball" in proc.stdout and "dubins" in proc.stdout
+    assert proc.stderr == ""
+
+
 def test_the_command_line_loads_without_the_heavy_libraries():
     """``skillplan --help`` answers before torch, NumPy, PyBullet, Rerun, trimesh or SciPy
     load: the command modules import them when a command runs."""

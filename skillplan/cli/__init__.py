@@ -7,6 +7,7 @@ into one line on stderr and exit code 2.
 
 from __future__ import annotations
 
+import signal
 import sys
 import warnings
 from typing import Any
@@ -15,6 +16,14 @@ import typer
 
 from skillplan import __version__
 from skillplan.cli.common import app, bench_app, configure_threads, plan_app
+
+try:  # Typer 0.2x ships its own copy of Click
+    from typer._click import exceptions as click_errors
+except ImportError:  # older Typer runs on Click itself
+    from click import exceptions as click_errors  # type: ignore[no-redef]
+
+INTERRUPTED = 130
+"""Exit code of a command stopped by SIGINT or SIGTERM (128 + SIGINT, as shells report)."""
 
 
 def _version(value: bool) -> None:
@@ -55,19 +64,62 @@ def _one_line_warning(message: Warning | str, *args: Any, **kwargs: Any) -> None
     typer.echo(f"skillplan: warning: {message}", err=True)
 
 
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM ends a command as Ctrl-C (SIGINT) does: a ``KeyboardInterrupt``, so the
+    ``finally`` blocks that remove temp files and stop workers run; a second signal
+    during that clean-up is ignored."""
+
+    def interrupt(signum: int, frame: object) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, interrupt)
+
+
+def _usage_error(err: click_errors.UsageError) -> int:
+    """A Click usage error (bad value, missing option) as one line; returns its exit code."""
+    if type(err).__name__ == "NoArgsIsHelpError":  # bare ``skillplan plan``: the help
+        if err.format_message().strip():  # Rich has printed it already
+            err.show()
+        return err.exit_code
+    where = f" (see {err.ctx.command_path} --help)" if err.ctx is not None else ""
+    typer.echo(f"skillplan: error: {' '.join(err.format_message().split())}{where}", err=True)
+    return err.exit_code
+
+
+def _close_progress_bars() -> None:
+    """Close the bars an interrupt left open, so the last line is not glued to one."""
+    std = sys.modules.get("tqdm.std")
+    for bar in list(getattr(std.tqdm, "_instances", ())) if std is not None else ():
+        bar.close()
+
+
 def main() -> None:
-    """Console entry point: ``ValueError`` -> one line on stderr, exit code 2; workers
-    that kept dying (:class:`~skillplan.backend.WorkerLostError`) -> one line, exit code 1;
-    a warning (e.g. a mesh that is not watertight) -> one line on stderr."""
+    """Console entry point: ``ValueError`` or a usage error (bad flag value, missing
+    option) -> one line on stderr, exit code 2; workers that kept dying
+    (:class:`~skillplan.backend.WorkerLostError`) -> one line, exit code 1; Ctrl-C or
+    SIGTERM -> one line, exit code 130 (atomic writes leave no partial output); a
+    warning (e.g. a mesh that is not watertight) -> one line on stderr."""
     from skillplan.backend import WorkerLostError
 
     configure_threads()
     warnings.showwarning = _one_line_warning
+    _interrupt_on_sigterm()
     try:
-        app()
+        code = app(standalone_mode=False)  # Typer turns KeyboardInterrupt into exit code 130
+    except click_errors.UsageError as err:
+        code = _usage_error(err)
+    except typer.Abort:  # end of input at a prompt
+        code = 1
     except ValueError as err:
         typer.echo(f"skillplan: error: {err}", err=True)
-        sys.exit(2)
+        code = 2
     except WorkerLostError as err:
         typer.echo(f"skillplan: error: {err}", err=True)
-        sys.exit(1)
+        code = 1
+    if code == INTERRUPTED:
+        _close_progress_bars()
+        typer.echo("skillplan: interrupted; outputs not yet written were not written", err=True)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -74,7 +74,11 @@ def save_model(
     )
     written = {**body, "weights_sha256": hashlib.sha256(data).hexdigest()}
     atomic_write_json(card_path(path), written)
-    atomic_write_bytes(path, data)
+    try:
+        atomic_write_bytes(path, data)
+    except BaseException:  # interrupted or failed: no card without its weights
+        card_path(path).unlink(missing_ok=True)
+        raise
     return written
 
 

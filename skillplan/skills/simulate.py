@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
@@ -133,6 +134,10 @@ def _orphan_watchdog(parent: int) -> None:
 
 
 def _init_worker(config: SceneConfig, parent: int) -> None:
+    # Ctrl-C reaches the whole process group: the parent alone handles it (it stops
+    # the workers), and SIGTERM kills a worker outright (the parent's handler is forked).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     threading.Thread(target=_orphan_watchdog, args=(parent,), daemon=True).start()
     _WORKER["scene"] = PushScene(config)
 
@@ -200,6 +205,10 @@ def _run_pool(
         futures = [pool.submit(_run_job, job) for job in jobs]
         for future in as_completed(futures):
             yield future.result()
+    except BaseException:  # interrupted, or the caller failed: stop the shards in flight now
+        for process in list((pool._processes or {}).values()):
+            process.terminate()
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
