@@ -45,7 +45,11 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def report_text(report: dict[str, Any]) -> str:
+    """A report as indented JSON text (what :func:`atomic_write_json` writes)."""
+    return json.dumps(_jsonable(report), indent=2, sort_keys=False) + "\n"
+
+
 def atomic_write_json(path: str | os.PathLike[str], report: dict[str, Any]) -> Path:
     """Write a report as indented JSON, atomically."""
-    text = json.dumps(_jsonable(report), indent=2, sort_keys=False) + "\n"
-    return atomic_write_bytes(path, text.encode())
+    return atomic_write_bytes(path, report_text(report).encode())

@@ -51,9 +51,9 @@ def messages(stderr: str) -> list[str]:
 def check_interrupted(code: int, stderr: str, sig: signal.Signals) -> None:
     assert code == 130, (sig, code, stderr)
     assert "Traceback" not in stderr, stderr
-    assert messages(stderr) == [
-        "skillplan: interrupted; outputs not yet written were not written"
-    ], stderr
+    assert messages(stderr) == ["skillplan: interrupted; unfinished outputs were not written"], (
+        stderr
+    )
 
 
 def temp_files(*folders: Path) -> list[Path]:

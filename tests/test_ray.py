@@ -223,7 +223,15 @@ def test_cli_collect_on_ray_then_resume_locally(tmp_path: Path):
         assert done.returncode == 0, done.stderr
     assert digests(distributed) == digests(local)
     done = subprocess.run(
-        [sys.executable, "-m", "skillplan.cli", *args, "--out", str(distributed), "--resume"],
+        [
+            sys.executable,
+            "-m",
+            "skillplan.cli",
+            *args,
+            "--out",
+            str(distributed),
+            *("--resume", "--json", "-"),
+        ],
         capture_output=True,
         text=True,
         timeout=300,

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import typer
@@ -64,18 +67,27 @@ def _one_line_warning(message: Warning | str, *args: Any, **kwargs: Any) -> None
     typer.echo(f"skillplan: warning: {message}", err=True)
 
 
-def _interrupt_on_sigterm() -> None:
-    """SIGTERM ends a command as Ctrl-C (SIGINT) does: a ``KeyboardInterrupt``, so the
-    ``finally`` blocks that remove temp files and stop workers run; a second signal
-    during that clean-up is ignored."""
+@contextmanager
+def _interrupt_on_sigterm() -> Iterator[None]:
+    """Within the block SIGTERM ends a command as Ctrl-C (SIGINT) does: a
+    ``KeyboardInterrupt``, so the ``finally`` blocks that remove temp files and stop
+    workers run; a second signal during that clean-up is ignored. The previous
+    handlers come back afterwards (``main`` may run inside another program's process)."""
+    if threading.current_thread() is not threading.main_thread():  # handlers: main thread only
+        yield
+        return
 
     def interrupt(signum: int, frame: object) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in previous:
             signal.signal(sig, signal.SIG_IGN)
         raise KeyboardInterrupt
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, interrupt)
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _usage_error(err: click_errors.UsageError) -> int:
@@ -106,9 +118,9 @@ def main() -> None:
 
     configure_threads()
     warnings.showwarning = _one_line_warning
-    _interrupt_on_sigterm()
     try:
-        code = app(standalone_mode=False)  # Typer turns KeyboardInterrupt into exit code 130
+        with _interrupt_on_sigterm():
+            code = app(standalone_mode=False)  # Typer: KeyboardInterrupt -> exit code 130
     except click_errors.UsageError as err:
         code = _usage_error(err)
     except typer.Abort:  # end of input at a prompt
@@ -121,5 +133,5 @@ def main() -> None:
         code = 1
     if code == INTERRUPTED:
         _close_progress_bars()
-        typer.echo("skillplan: interrupted; outputs not yet written were not written", err=True)
+        typer.echo("skillplan: interrupted; unfinished outputs were not written", err=True)
     sys.exit(code if isinstance(code, int) else 0)

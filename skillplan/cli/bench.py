@@ -6,6 +6,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     JsonOption,
     SeedOption,
@@ -30,7 +31,8 @@ def core(
 
     check_outputs({"--json": json_path})
     seed_everything(seed)
-    emit(bench_core(quick=quick, seed=seed), json_path)
+    report = bench_core(quick=quick, seed=seed)
+    emit(report, json_path, summaries.timings(report))
 
 
 @bench_app.command("plan")
@@ -53,7 +55,8 @@ def plan(
     seed_everything(seed)
     names = task or list(TASKS)
     report = {name: get_task(name).benchmark(quick=quick) for name in names}
-    emit({**report, "seed": seed}, json_path)
+    report = {**report, "seed": seed}
+    emit(report, json_path, summaries.timings(report))
 
 
 @bench_app.command("solve")
@@ -83,4 +86,4 @@ def solve(
         )
     else:
         report = bench_solve(scene, seed=seed)
-    emit(report, json_path)
+    emit(report, json_path, summaries.timings(report))

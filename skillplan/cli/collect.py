@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
     BackendOption,
@@ -103,7 +104,7 @@ def collect(
         from skillplan.skills.record import record_pushes
 
         report["rerun"] = str(record_pushes(rerun, out))
-    emit(report, json_path)
+    emit(report, json_path, summaries.collect(report))
 
 
 @bench_app.command("collect")
@@ -139,4 +140,4 @@ def bench_collect(
         report = benchmark_backends(pushes, workers, repeats, pusher, seed)
     else:
         report = benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed)
-    emit(report, json_path)
+    emit(report, json_path, summaries.timings(report))

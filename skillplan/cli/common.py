@@ -8,7 +8,6 @@ it needs when it runs).
 from __future__ import annotations
 
 import glob
-import json
 import os
 import random
 import re
@@ -18,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from skillplan.io import atomic_write_json
+from skillplan.io import atomic_write_json, report_text
 
 if TYPE_CHECKING:
     import torch
@@ -52,8 +51,15 @@ SeedOption = Annotated[
     int, typer.Option(help="Random seed (recorded in the report).", callback=_check_seed)
 ]
 DeviceOption = Annotated[str, typer.Option(help="Torch device, e.g. cpu or cuda.")]
+STDOUT = Path("-")
+"""``--json -``: the full report on stdout, in place of the summary."""
 JsonOption = Annotated[
-    Path | None, typer.Option("--json", help="Write the machine-readable report here.")
+    Path | None,
+    typer.Option(
+        "--json",
+        help="Write the full report (JSON) to this file; - prints it instead of the summary.",
+        metavar="PATH",
+    ),
 ]
 RerunOption = Annotated[
     Path | None, typer.Option("--rerun", help="Write a Rerun recording (.rrd) here.")
@@ -145,7 +151,7 @@ def check_outputs(outputs: dict[str, Path | None], directories: tuple[str, ...] 
         outputs: option (as the user typed it, e.g. ``"--json"``) -> path; ``None``: not asked for.
         directories: the options in ``outputs`` that name directories (``collect --out``).
     """
-    given = {option: path for option, path in outputs.items() if path is not None}
+    given = {option: p for option, p in outputs.items() if p is not None and p != STDOUT}
     seen: dict[Path, str] = {}
     for option, path in given.items():
         key = path.expanduser().resolve()
@@ -167,8 +173,12 @@ def check_outputs(outputs: dict[str, Path | None], directories: tuple[str, ...] 
                     stale.unlink(missing_ok=True)
 
 
-def emit(report: dict[str, Any], json_path: Path | None) -> None:
-    """Print the report and write it atomically to ``json_path`` if given."""
+def emit(report: dict[str, Any], json_path: Path | None, summary: list[str]) -> None:
+    """Print ``summary`` (or, with ``--json -``, the report) and write the report
+    atomically to ``json_path`` if it names a file."""
+    if json_path == STDOUT:
+        typer.echo(report_text(report), nl=False)
+        return
     if json_path is not None:
         atomic_write_json(json_path, report)
-    typer.echo(json.dumps(report, indent=2, default=str))
+    typer.echo("\n".join(summary))

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from skillplan.backend import check_backend
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
     BackendOption,
@@ -112,4 +113,4 @@ def arm(
         address=address,
         device=dev,
     )
-    emit(report, json_path)
+    emit(report, json_path, summaries.arm(report))

@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
     FigureOption,
@@ -104,4 +105,4 @@ def ball(
             cem_init_variance=cem_init_variance,
         )
     report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure, device=dev)
-    emit(report, json_path)
+    emit(report, json_path, summaries.ball(report))

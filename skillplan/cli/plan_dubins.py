@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
     FigureOption,
@@ -111,4 +112,5 @@ def dubins(
         settings["iterations"] = iterations
     config = Config.reduced(**settings) if reduced else Config(**settings)
     seed_everything(seed)
-    emit(run(config, seed=seed, rerun=rerun, progress=True, figure=figure), json_path)
+    report = run(config, seed=seed, rerun=rerun, progress=True, figure=figure)
+    emit(report, json_path, summaries.dubins(report))

@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from skillplan.backend import check_backend
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
     BackendOption,
@@ -126,4 +127,4 @@ def intercept(
             address=address,
             device=dev,
         )
-    emit(report, json_path)
+    emit(report, json_path, summaries.intercept(report))

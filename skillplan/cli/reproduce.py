@@ -15,6 +15,7 @@ from skillplan.cli.common import (
     WorkersOption,
     app,
     check_outputs,
+    emit,
 )
 
 
@@ -62,7 +63,6 @@ def reproduce(
 
       skillplan reproduce --backend ray --address auto --json reproduce-paper.json
     """
-    from skillplan.io import atomic_write_json
     from skillplan.reproduce import markdown_table
     from skillplan.reproduce import reproduce as run_reproduce
 
@@ -77,13 +77,11 @@ def reproduce(
         workers=workers,
         address=address,
     )
-    if json_path is not None:
-        atomic_write_json(json_path, report)
-    typer.echo(markdown_table(report["rows"]))
-    typer.echo(
-        f"\n{len(report['runs'])} runs, seed {seed}, "
+    footer = (
+        f"{len(report['runs'])} runs, seed {seed}, "
         f"{'quick' if quick else 'paper'} settings, {report['wall_time_s']:.0f} s"
     )
+    emit(report, json_path, [markdown_table(report["rows"]), "", footer])
     if report["failed"]:
         typer.echo(f"failed: {', '.join(report['failed'])}", err=True)
         raise typer.Exit(1)

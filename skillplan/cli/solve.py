@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
     BackendOption,
@@ -194,4 +195,4 @@ def solve(
 
         plot_solve(result, figure)
         result.report["figure"] = str(figure)
-    emit(result.report, json_path)
+    emit(result.report, json_path, summaries.solve(result.report))

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
     JsonOption,
@@ -114,4 +115,5 @@ def train(
     report["commands"] = {"collect": _collect_command(manifest, data), "train": command}
     report["checkpoint"] = str(out)
     report["card"] = str(card_path(out))
-    emit(save_model(trained, out, report), json_path)
+    card = save_model(trained, out, report)
+    emit(card, json_path, summaries.train(card))

@@ -169,6 +169,7 @@ def test_collect_train_and_solve_on_a_users_own_mesh(tmp_path):
     collect = cli(
         *("collect", "--out", str(data), "--pushes", "24", "--shard-size", "6"),
         *("--noops", "1", "--object", str(obj), "--workers", "1", "--no-progress"),
+        *("--json", "-"),
     )
     assert collect.returncode == 0, collect.stderr
     manifest = json.loads((data / "manifest.json").read_text())

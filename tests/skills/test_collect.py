@@ -272,14 +272,21 @@ def test_cli_end_to_end(
     result = cli(*args, "--seed", "4", "--json", str(report), "--no-progress")
     assert result.returncode == 0, result.stderr
     data = json.loads(report.read_text())
-    assert json.loads(result.stdout) == data
+    assert result.stdout.splitlines() == [  # the summary; the full report went to --json
+        f"collect: 6 pushes (36 rows, 2 shard(s)) in {out}",
+        f"6 simulated at {data['pushes_per_s']:.1f} pushes/s on 2 worker(s) (local), "
+        "pusher ee, seed 4",
+    ]
     assert {"pushes", "pushes_per_s", "workers", "shards", "seed"} <= set(data)
     assert data["pushes"] == 6 and data["workers"] == 2 and data["shards"] == 2
     assert data["seed"] == 4 and data["pushes_per_s"] > 0
     assert len(load_dataset(out)) == 36
     capsys.readouterr()
-    assert run_main(monkeypatch, *args, "--seed", "4", "--resume", "--no-progress") == 0
-    assert json.loads(capsys.readouterr().out)["computed_pushes"] == 0  # complete: verified
+    resume = ["--seed", "4", "--resume", "--no-progress", "--json", "-"]  # -: report on stdout
+    assert run_main(monkeypatch, *args, *resume) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["computed_pushes"] == 0  # complete: verified
+    assert again["rows"] == data["rows"] and again["fingerprint"] == data["fingerprint"]
     assert run_main(monkeypatch, "--help") == 0
     help_text = capsys.readouterr().out
     assert "--resume" in help_text and "skillplan collect --out" in help_text

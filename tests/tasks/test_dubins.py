@@ -323,7 +323,7 @@ def test_cli_plans_through_the_gap_at_small_beta(tmp_path, monkeypatch, capsys) 
     code, stdout, _ = _cli(args, monkeypatch, capsys)
     assert code == 0
     report = json.loads(out.read_text())
-    assert json.loads(stdout)["homotopy"] == report["homotopy"] == "gap"
+    assert report["homotopy"] == "gap" and "route gap" in stdout  # the summary names it
     assert report["feasible"] and report["goal_reached"] and report["beta"] == 0.2
 
 

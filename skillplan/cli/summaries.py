@@ -1,0 +1,173 @@
+"""Short human summaries of the commands' reports: the headline numbers in a few lines.
+
+The full report goes to ``--json PATH`` (``--json -``: stdout, instead of the
+summary). Each function takes the report a command emits and returns its lines.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+Report = dict[str, Any]
+
+
+def _g(value: Any, digits: int = 3) -> str:
+    """A number to ``digits`` significant digits; ``None`` as ``n/a``."""
+    return "n/a" if value is None else f"{value:.{digits}g}"
+
+
+def _pct(fraction: float | None) -> str:
+    return "n/a" if fraction is None else f"{100 * fraction:.0f} %"
+
+
+def _point(xy: Any) -> str:
+    return "(" + ", ".join(f"{v:.2f}" for v in xy) + ")"
+
+
+def solve(report: Report) -> list[str]:
+    """Scene, plan (one line per push), predicted and executed success, acceptance, times."""
+    steps = report["steps"]
+    verdict = "accepted" if report["accepted"] else "NOT accepted"
+    lines = [
+        f"solve {report['scene']}: {len(steps)}-push plan, predicted success "
+        f"{_pct(report['predicted_success'])}, {verdict} "
+        f"(goal loss {report['goal_loss']['loss']} {_g(report['goal_loss']['value'])})"
+    ]
+    for i, step in enumerate(steps, 1):
+        p = step["params"]
+        lines.append(
+            f"  push {i}: yaw {p['yaw_deg']:.1f} deg, height {100 * p['height']:.1f} cm, "
+            f"offset {100 * p['offset']:+.1f} cm, travel {100 * p['travel']:.1f} cm"
+        )
+    if report.get("executions"):
+        replanned = " (re-planning after each push)" if report["replan"] else ""
+        lines.append(
+            f"executed {report['executions']} times in PyBullet{replanned}: success "
+            f"{_pct(report['executed_success_rate'])}, settled "
+            f"{_pct(report['executed_settled_rate'])}"
+        )
+    lines.append(
+        f"plan {report['plan_time_s']:.2f} s, total {report['wall_time_s']:.2f} s, "
+        f"seed {report['seed']}"
+    )
+    return lines
+
+
+def ball(report: Report) -> list[str]:
+    """KL of the rollouts' fit to the goal against the paper's, terminal mean, times."""
+    return [
+        f"ball, objective {report['objective']}: KL(fit || goal) = {_g(report['kl_to_goal'])} "
+        f"(paper {_g(report['paper_kl_to_goal'])}) over {report['rollouts']} rollouts "
+        f"of {report['plans']} plan(s)",
+        f"terminal mean {_point(report['terminal_mean'])} m, goal mean "
+        f"{_point(report['goal_mean'])} m; closest approach to the amplifier "
+        f"{report['rollout_amplifier_distance_min']:.2f} m",
+        f"plan {report['plan_time_s']:.2f} s, total {report['wall_time_s']:.2f} s, "
+        f"seed {report['seed']}",
+    ]
+
+
+def dubins(report: Report) -> list[str]:
+    """Goal, projection, feasibility, goal probability, route, times."""
+    feasible = "feasible" if report["feasible"] else "NOT feasible"
+    reached = "goal reached" if report["goal_reached"] else "goal NOT reached"
+    return [
+        f"dubins, goal {report['goal']}, {report['projection']}-projection, beta "
+        f"{_g(report['beta'])}: {feasible}, {reached} "
+        f"(goal probability {_g(report['goal_probability'])})",
+        f"route {report['homotopy']}, min clearance {_g(report['min_clearance'])} m, "
+        f"terminal mean {_point(report['terminal_mean'])} m",
+        f"total {report['wall_time_s']:.2f} s, seed {report['seed']}",
+    ]
+
+
+def intercept(report: Report) -> list[str]:
+    """One run: intercept step and distances; a study over seeds: the counts."""
+    if "seeds" in report:
+        n = len(report["seeds"])
+        return [
+            f"intercept over {n} seeds: intercepted {report['intercepted_count']}/{n} "
+            f"(median step {_g(report['intercept_step_median'])}), collision free "
+            f"{report['collision_free_count']}/{n}",
+            f"total {report['wall_time_s']:.1f} s, seeds {report['seed']}.."
+            f"{report['seed'] + n - 1}",
+        ]
+    hit = (
+        f"intercepted at step {report['intercept_step']}"
+        if report["intercepted"]
+        else "NOT intercepted"
+    )
+    safe = "collision free" if report["collision_free"] else "COLLIDED"
+    return [
+        f"intercept: {hit} of {report['mpc_steps']}, final distance "
+        f"{_g(report['final_distance'])} m (capture radius {_g(report['capture_radius'])} m), "
+        f"{safe}",
+        f"{report['mpc_steps_per_s']:.1f} MPC steps/s, total {report['wall_time_s']:.2f} s, "
+        f"seed {report['seed']}",
+    ]
+
+
+def arm(report: Report) -> list[str]:
+    """The reachability study's means against the paper's, the planner's median time."""
+    paper, config = report["paper"], report["config"]
+
+    def stat(key: str) -> str:
+        ours = f"{report[key + '_mean']:.3g} +- {report[key + '_std']:.3g}"
+        theirs = (key + "_mean") in paper and key + "_std" in paper
+        return ours + (
+            f" (paper {paper[key + '_mean']} +- {paper[key + '_std']})" if theirs else ""
+        )
+
+    return [
+        f"arm, {config['object_poses']} object pose(s) x {config['trials']} trial(s):",
+        f"  unreachable goal samples {stat('unreachable_samples')}",
+        f"  unreachable components {stat('unreachable_components')}",
+        f"  reached reachable component {stat('reached_reachable_component_pct')} %",
+        f"plan time median {report['plan_time_s_median']:.3f} s, total "
+        f"{report['wall_time_s']:.1f} s, seed {report['seed']}",
+    ]
+
+
+def collect(report: Report) -> list[str]:
+    """Pushes, rows, shards, rate, where."""
+    resumed = f", {report['resumed_shards']} shard(s) resumed" if report["resumed_shards"] else ""
+    return [
+        f"collect: {report['pushes']} pushes ({report['rows']} rows, {report['shards']} "
+        f"shard(s){resumed}) in {report['out']}",
+        f"{report['computed_pushes']} simulated at {report['pushes_per_s']:.1f} pushes/s on "
+        f"{report['workers']} worker(s) ({report['backend']}), pusher {report['pusher']}, "
+        f"seed {report['seed']}",
+    ]
+
+
+def train(report: Report) -> list[str]:
+    """Model, validation NLL (or loss), epochs, time, where the checkpoint went."""
+    metrics = report["metrics"]
+    score = (
+        f"val NLL {_g(report['val_nll'])}"
+        if report["val_nll"] is not None
+        else f"val loss {_g(metrics['val_loss'])}"
+    )
+    return [
+        f"train {report['model']} ({report['components']} component(s)): {score} "
+        f"after {report['epochs_run']} epochs (best {report['best_epoch']}), "
+        f"{report['train_time_s']:.1f} s training, seed {report['seed']}",
+        f"checkpoint {report['checkpoint']}, card {report['card']}",
+    ]
+
+
+def timings(report: Report) -> list[str]:
+    """A benchmark: one line per measured part with its numbers (lists and tables left out)."""
+    lines = []
+    for name, value in report.items():
+        if isinstance(value, dict):
+            numbers = [
+                f"{k} {_g(v)}"
+                for k, v in value.items()
+                if isinstance(v, (int, float)) and not isinstance(v, bool)
+            ]
+            if numbers:
+                lines.append(f"{name}: " + ", ".join(numbers))
+        elif isinstance(value, (int, float, str)) and not isinstance(value, bool):
+            lines.append(f"{name}: {value if isinstance(value, str) else _g(value)}")
+    return lines
