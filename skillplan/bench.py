@@ -174,18 +174,26 @@ def bench_mppi_iteration(
     return result
 
 
-def bench_core(quick: bool = False, seed: int = 0) -> dict[str, Any]:
-    """Both core benchmarks; ``quick`` shrinks them for smoke tests.
+def bench_core(
+    quick: bool = False, seed: int = 0, phase: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    """Both core benchmarks; ``quick`` shrinks them for smoke tests; ``phase(label)`` is
+    called as each starts.
 
     The report carries the 1/5/15-minute load averages before and after: timings on a
     shared machine are only comparable within one run.
     """
     load_before = os.getloadavg()
+    say = phase or (lambda label: None)
+    say("unscented rollout: batched against a Python loop")
     if quick:
         ut = bench_unscented_rollout(batch=20, horizon=10, loop_samples=5, seed=seed)
-        mppi = bench_mppi_iteration(num_samples=50, horizon=5, repeats=2, seed=seed)
     else:
         ut = bench_unscented_rollout(seed=seed)
+    say("one MPPI iteration: ours against pytorch_mppi")
+    if quick:
+        mppi = bench_mppi_iteration(num_samples=50, horizon=5, repeats=2, seed=seed)
+    else:
         mppi = bench_mppi_iteration(seed=seed)
     return {
         "unscented_rollout": ut,

@@ -128,3 +128,38 @@ def test_unknown_devices_are_refused_by_name():
         with pytest.raises(ValueError, match="unknown device"):
             check_device(bad)
     assert check_device("cpu").type == "cpu"
+
+
+def test_summary_by_default_and_the_full_report_with_json_dash(tmp_path):
+    """stdout: a few lines with the headline numbers of the report written to --json PATH;
+    with --json - the report itself, the same as the file (wall times aside)."""
+    import skillplan.cli.plan_ball  # noqa: F401  (registers ``plan ball``)
+
+    out = tmp_path / "ball.json"
+    args = ["plan", "ball", "--reduced", "--no-progress"]
+    summary = runner.invoke(app, [*args, "--json", str(out)])
+    assert summary.exit_code == 0, summary.output
+    report = json.loads(out.read_text())
+    lines = summary.stdout.splitlines()
+    assert len(lines) <= 4 and f"KL(fit || goal) = {report['kl_to_goal']:.3g}" in lines[0]
+    full = runner.invoke(app, [*args, "--json", "-"])
+    assert full.exit_code == 0, full.output
+    again = json.loads(full.stdout)
+    times = {"plan_time_s", "wall_time_s"}
+    assert {k: v for k, v in again.items() if k not in times} == {
+        k: v for k, v in report.items() if k not in times
+    }
+
+
+def test_bench_core_names_its_phases_on_stderr():
+    proc = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", "bench", "core", "--quick"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert proc.stderr.splitlines() == [
+        "unscented rollout: batched against a Python loop",
+        "one MPPI iteration: ours against pytorch_mppi",
+    ]
+    assert proc.stdout.startswith("seed 0, threads 1\nunscented_rollout: batch 20")

@@ -31,7 +31,7 @@ def core(
 
     check_outputs({"--json": json_path})
     seed_everything(seed)
-    report = bench_core(quick=quick, seed=seed)
+    report = bench_core(quick=quick, seed=seed, phase=lambda label: typer.echo(label, err=True))
     emit(report, json_path, summaries.timings(report))
 
 

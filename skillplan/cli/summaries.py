@@ -115,14 +115,14 @@ def arm(report: Report) -> list[str]:
         ours = f"{report[key + '_mean']:.3g} +- {report[key + '_std']:.3g}"
         theirs = (key + "_mean") in paper and key + "_std" in paper
         return ours + (
-            f" (paper {paper[key + '_mean']} +- {paper[key + '_std']})" if theirs else ""
+            f" (paper {_g(paper[key + '_mean'])} +- {_g(paper[key + '_std'])})" if theirs else ""
         )
 
     return [
         f"arm, {config['object_poses']} object pose(s) x {config['trials']} trial(s):",
         f"  unreachable goal samples {stat('unreachable_samples')}",
         f"  unreachable components {stat('unreachable_components')}",
-        f"  reached reachable component {stat('reached_reachable_component_pct')} %",
+        f"  reachable components reached (%) {stat('reached_reachable_component_pct')}",
         f"plan time median {report['plan_time_s_median']:.3f} s, total "
         f"{report['wall_time_s']:.1f} s, seed {report['seed']}",
     ]
@@ -156,18 +156,16 @@ def train(report: Report) -> list[str]:
     ]
 
 
-def timings(report: Report) -> list[str]:
-    """A benchmark: one line per measured part with its numbers (lists and tables left out)."""
-    lines = []
-    for name, value in report.items():
-        if isinstance(value, dict):
-            numbers = [
-                f"{k} {_g(v)}"
-                for k, v in value.items()
-                if isinstance(v, (int, float)) and not isinstance(v, bool)
-            ]
-            if numbers:
-                lines.append(f"{name}: " + ", ".join(numbers))
-        elif isinstance(value, (int, float, str)) and not isinstance(value, bool):
-            lines.append(f"{name}: {value if isinstance(value, str) else _g(value)}")
+def timings(report: Report, name: str = "") -> list[str]:
+    """A benchmark: one line per measured part (nested parts dotted) with its numbers and
+    labels; lists are left to the report."""
+    here = [
+        f"{k} {v if isinstance(v, str) else _g(v)}"
+        for k, v in report.items()
+        if isinstance(v, (int, float, str)) and not isinstance(v, bool)
+    ]
+    lines = [(f"{name}: " if name else "") + ", ".join(here)] if here else []
+    for k, v in report.items():
+        if isinstance(v, dict):
+            lines += timings(v, f"{name}.{k}" if name else k)
     return lines

@@ -32,6 +32,7 @@ Two evaluations, both reported:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -49,6 +50,8 @@ if TYPE_CHECKING:
 __all__ = ["CLASSES", "e3_comparison", "fresh_middle", "fresh_pushes", "tipping_height"]
 
 CLASSES = ("low", "middle", "high")
+Tick = Callable[[], object] | None
+"""Called after each simulated re-execution (a progress bar's ``update``), or nothing."""
 
 _FRESH_STREAM = 0xE3
 """Seeds of fresh pushes come from ``SeedSequence([seed, 0xE3, j])``, a stream no
@@ -118,8 +121,11 @@ def _predicted(
     return row
 
 
-def _execute(scene_config: SceneConfig, seeds: list[int], repeats: int) -> dict[str, np.ndarray]:
-    """Final resting pose and whether it moved, ``[P, repeats]``, of each push re-executed."""
+def _execute(
+    scene_config: SceneConfig, seeds: list[int], repeats: int, tick: Tick = None
+) -> dict[str, np.ndarray]:
+    """Final resting pose and whether it moved, ``[P, repeats]``, of each push re-executed
+    (``tick()`` after each execution)."""
     from skillplan.skills.sampling import sample_push
     from skillplan.skills.scene import PushScene
 
@@ -133,6 +139,8 @@ def _execute(scene_config: SceneConfig, seeds: list[int], repeats: int) -> dict[
                 result = scene.execute(push)
                 resting[i, k] = result.final_resting
                 moved[i, k] = bool((result.final_pose != push.initial_pose).any())
+                if tick is not None:
+                    tick()
     return {"final_resting": resting, "moved": moved}
 
 
@@ -161,6 +169,7 @@ def e3_comparison(
     scene_config: SceneConfig,
     *,
     seed: int = 0,
+    tick: Tick = None,
 ) -> dict[str, dict[str, Any]]:
     """App. E.3 metrics per push class on held-out rows (module docstring).
 
@@ -171,7 +180,8 @@ def e3_comparison(
         probability that the object moves) and ``mode_weights`` (mean weight of the
         components whose mean pose is upright / lying / neither); ``middle`` has
         ``sim_topple_freq_fresh`` (its rows re-executed ``sim_repeats`` times) and
-        ``topple_gap`` / ``topple_gap_se`` against it (:func:`_gap`).
+        ``topple_gap`` / ``topple_gap_se`` against it (:func:`_gap`). ``tick()`` is
+        called after each of those re-executions.
     """
     gen = torch.Generator().manual_seed(seed)
     rest = list(ObjectGeometry.load(scene_config.object).poses)
@@ -195,7 +205,7 @@ def e3_comparison(
             row["position_error_m"] = float(pos.mean())
             row["rotation_error_rad"] = float(rot.mean())
         if name == "middle" and config.sim_repeats > 0:
-            sim = _execute(scene_config, d.seed.tolist(), config.sim_repeats)
+            sim = _execute(scene_config, d.seed.tolist(), config.sim_repeats, tick)
             row["sim_topple_freq_fresh"] = float((sim["final_resting"] > 0).mean())
             row |= _gap(per_push, sim["final_resting"] > 0)
             row["sim_repeats"] = config.sim_repeats
@@ -247,6 +257,7 @@ def fresh_middle(
     scene_config: SceneConfig,
     *,
     seed: int = 0,
+    tick: Tick = None,
 ) -> dict[str, Any]:
     """Topple frequency of fresh middle pushes: simulator vs model (module docstring).
 
@@ -255,12 +266,13 @@ def fresh_middle(
         "sim_move_freq" (executions that moved the bottle), "topple_frac",
         "upright_frac", "plausible_frac", "topple_gap", "topple_gap_se"}`` plus
         ``move_prob`` and ``mode_weights`` for MDNs; ``{}`` when
-        ``config.fresh_pushes`` or ``config.sim_repeats`` is 0.
+        ``config.fresh_pushes`` or ``config.sim_repeats`` is 0. ``tick()`` is called
+        after each simulated execution.
     """
     if config.fresh_pushes == 0 or config.sim_repeats == 0:
         return {}
     seeds, initial, push = fresh_pushes(scene_config, h_tip, config, seed)
-    sim = _execute(scene_config, seeds, config.sim_repeats)
+    sim = _execute(scene_config, seeds, config.sim_repeats, tick)
     row: dict[str, Any] = {
         "pushes": len(seeds),
         "sim_repeats": config.sim_repeats,

@@ -281,7 +281,9 @@ def train(
         if value < best:
             best, best_epoch, best_state = value, epoch, copy.deepcopy(model.state_dict())
         elif epoch - best_epoch >= config.patience:
+            bar.set_description(f"train {spec.kind}: stopped early at epoch {epoch}")
             break
+    bar.close()
     train_time = time.perf_counter() - t0
     model.load_state_dict(best_state)
     model.to("cpu").eval()
@@ -313,8 +315,14 @@ def train(
         e3: dict[str, Any] = {"middle": skipped}
         fresh: dict[str, Any] = skipped
     else:
-        e3 = e3_comparison(model, heldout, h_tip, config, scene, seed=seed)
-        fresh = fresh_middle(model, h_tip, config, scene, seed=seed)
+        evaluated = "{desc}{n} simulated pushes [{elapsed}]"
+        with tqdm(desc="evaluate: ", bar_format=evaluated, disable=not progress) as evaluation:
+            evaluation.set_description("evaluate E.3 classes (re-executing middle pushes)")
+            e3 = e3_comparison(
+                model, heldout, h_tip, config, scene, seed=seed, tick=evaluation.update
+            )
+            evaluation.set_description("evaluate fresh middle pushes (PyBullet)")
+            fresh = fresh_middle(model, h_tip, config, scene, seed=seed, tick=evaluation.update)
     report = {
         "format": CHECKPOINT_FORMAT,
         "model": spec.kind,

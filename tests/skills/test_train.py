@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -191,3 +192,14 @@ def test_the_cards_collect_command_regenerates_a_focused_dataset(tmp_path: Path)
     assert result.exit_code == 0, result.output
     assert read_manifest(second)["fingerprint"] == read_manifest(first)["fingerprint"]
     assert (second / "shard-00000.npz").read_bytes() == (first / "shard-00000.npz").read_bytes()
+
+
+def test_the_evaluation_after_the_epochs_shows_its_phases(tmp_path: Path):
+    """The bar over the epochs is followed by one over the E.3 evaluation's simulations."""
+    out = tmp_path / "m.safetensors"
+    result = run_cli("--data", str(SAMPLE), "--config", str(TINY), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    shown = result.stderr.replace("\r", "\n")
+    assert "evaluate E.3 classes (re-executing middle pushes):" in shown
+    assert re.search(r"evaluate fresh middle pushes \(PyBullet\): [1-9]\d* simulated pushes", shown)
+    assert result.stdout.splitlines()[1] == f"checkpoint {out}, card {out.with_suffix('.json')}"
