@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -163,3 +164,21 @@ def test_bench_core_names_its_phases_on_stderr():
         "one MPPI iteration: ours against pytorch_mppi",
     ]
     assert proc.stdout.startswith("seed 0, threads 1\nunscented_rollout: batch 20")
+
+
+def test_writing_a_recording_prints_no_rerun_banner(tmp_path):
+    """Rerun's analytics notice ("Welcome to Rerun! ...", 20 lines) comes from its own
+    ``rerun`` CLI on a first run (``rerun analytics disable`` opts out); our commands use
+    the SDK only, which neither prints it nor writes analytics files. Checked with a fresh
+    home (the autouse fixture points HOME and XDG_* at a temp dir)."""
+    import os
+
+    rrd = tmp_path / "ball.rrd"
+    args = ["plan", "ball", "--reduced", "--no-progress", "--rerun", str(rrd)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", *args], capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and rrd.stat().st_size > 0, proc.stderr
+    assert proc.stderr == ""
+    homes = [os.environ["HOME"], os.environ["XDG_CONFIG_HOME"], os.environ["XDG_DATA_HOME"]]
+    assert not [p for home in homes for p in Path(home).rglob("*") if "rerun" in p.name.lower()]
