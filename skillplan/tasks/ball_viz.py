@@ -115,19 +115,23 @@ def plot(outcome: Outcome, config: Config, scene: Scene, path: str | Path) -> No
 
     Left: the scene (amplifier gradient, start segment, launch points, 20 rollouts
     or the point plans' mean paths, goal and fit ellipses at 1-3 sigma). Right: a
-    zoom on the goal with every rollout's terminal position.
+    zoom on the goal with every rollout's terminal position. Axes in metres; each
+    panel has its legend.
     """
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
     from matplotlib.patches import Ellipse
 
-    def ellipses(ax: Axes, mean: Tensor, cov: Tensor, color: str, lw: float) -> None:
+    def ellipses(ax: Axes, mean: Tensor, cov: Tensor, color: str, lw: float, label: str) -> None:
         evals, evecs = torch.linalg.eigh(cov)
         angle = float(torch.rad2deg(torch.atan2(evecs[1, 1], evecs[0, 1])))
         for k in SIGMAS:
             w, h = (2 * k * evals.clamp_min(0).sqrt()).tolist()
             centre = (float(mean[0]), float(mean[1]))
-            ax.add_patch(Ellipse(centre, h, w, angle=angle, fill=False, color=color, lw=lw))
+            name = f"{label}, 1-3 sigma" if k == SIGMAS[0] else None
+            ax.add_patch(
+                Ellipse(centre, h, w, angle=angle, fill=False, color=color, lw=lw, label=name)
+            )
 
     xs, ys, var = amplifier_grid(config, scene)
     fig = Figure(figsize=(10.5, 4.6))
@@ -140,28 +144,43 @@ def plot(outcome: Outcome, config: Config, scene: Scene, path: str | Path) -> No
         alpha=0.85,
     )
     seg = torch.tensor(config.start_segment)
-    ax.plot(*seg.T.tolist(), color="navy", lw=4, solid_capstyle="butt")
+    ax.plot(*seg.T.tolist(), color="navy", lw=4, solid_capstyle="butt", label="start segment")
     positions = outcome.rollouts[..., 0:2]  # [P, R, H + 1, 2]
     point = config.objective in POINT_OBJECTIVES
     if point:
-        for path_xy in outcome.mean_paths:
-            ax.plot(*path_xy.T.tolist(), color="tab:purple", lw=0.8, alpha=0.6)
+        for i, path_xy in enumerate(outcome.mean_paths):
+            label = "mean path of each plan" if i == 0 else None
+            ax.plot(*path_xy.T.tolist(), color="tab:purple", lw=0.8, alpha=0.6, label=label)
     else:
-        for path_xy in positions[0, :FIGURE_ROLLOUTS]:
-            ax.plot(*path_xy.T.tolist(), color="tab:purple", lw=0.8, alpha=0.7)
+        for i, path_xy in enumerate(positions[0, :FIGURE_ROLLOUTS]):
+            label = f"{FIGURE_ROLLOUTS} stochastic rollouts" if i == 0 else None
+            ax.plot(*path_xy.T.tolist(), color="tab:purple", lw=0.8, alpha=0.7, label=label)
     terminal = positions[:, :, -1].reshape(-1, 2)
-    zoom.plot(*terminal.T.tolist(), ".", color="tab:purple", ms=2, alpha=0.5)
+    zoom.plot(
+        *terminal.T.tolist(),
+        ".",
+        color="tab:purple",
+        ms=2,
+        alpha=0.5,
+        label=f"terminal positions ({len(terminal)} rollouts)",
+    )
     for axis in (ax, zoom):
         if point:
-            axis.plot(*outcome.targets.T.tolist(), "o", color="tab:blue", ms=3)
-        ellipses(axis, scene.goal.loc, scene.goal.covariance_matrix, "tab:blue", 1.4)
-        ellipses(axis, outcome.fit.loc, outcome.fit.covariance_matrix, "0.45", 1.2)
+            axis.plot(*outcome.targets.T.tolist(), "o", color="tab:blue", ms=3, label="targets")
+        ellipses(axis, scene.goal.loc, scene.goal.covariance_matrix, "tab:blue", 1.4, "goal")
+        ellipses(axis, outcome.fit.loc, outcome.fit.covariance_matrix, "0.45", 1.2, "Gaussian fit")
         axis.set_aspect("equal")
-        axis.set_xticks([])
-        axis.set_yticks([])
+        axis.set_xlabel("x (m)")
+        axis.set_ylabel("y (m)")
     starts = scene.segment.point(outcome.launches[:, 0])
-    ax.plot(*starts.T.tolist(), "o", color="tab:red", ms=5)
-    ax.set_title(f"{config.objective}: KL(fit || goal) = {outcome.kl_to_goal:.3f}", fontsize=11)
+    ax.plot(*starts.T.tolist(), "o", color="tab:red", ms=5, label="launch point")
+    ax.plot([], [], "s", color="0.3", ms=8, label="noise amplifier (darker: more noise)")
+    ax.set_title(
+        f"scene, objective {config.objective}: KL(fit || goal) = {outcome.kl_to_goal:.3f}",
+        fontsize=11,
+    )
+    ax.legend(loc="lower right", fontsize=7, framealpha=0.85)
+    zoom.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), fontsize=7, frameon=False)
     ax.set_xlim(config.map_low[0], config.map_high[0])
     ax.set_ylim(config.map_low[1], config.map_high[1])
     cov = torch.maximum(scene.goal.covariance_matrix, outcome.fit.covariance_matrix)
@@ -169,8 +188,8 @@ def plot(outcome: Outcome, config: Config, scene: Scene, path: str | Path) -> No
     cx, cy = scene.goal.loc.tolist()
     zoom.set_xlim(cx - half, cx + half)
     zoom.set_ylim(cy - half, cy + half)
-    zoom.set_title("terminal positions (goal: blue, fit: grey)", fontsize=9)
+    zoom.set_title("at the goal: terminal positions", fontsize=11)
     fig.tight_layout()
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=120)
+    fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
     atomic_write_bytes(path, buffer.getvalue())

@@ -37,6 +37,7 @@ def _ellipse_xy(mean: np.ndarray, cov: np.ndarray, sigma: float, n: int = 64) ->
 
 
 def _draw_goal(ax: Axes, setup: Setup) -> None:
+    """Draw the goal by family; each artist carries its legend label."""
     from matplotlib.patches import Rectangle
 
     goal = setup.goal
@@ -51,6 +52,7 @@ def _draw_goal(ax: Axes, setup: Setup) -> None:
                 hatch="//" if uniform else None,
                 edgecolor=BLUE if uniform else "green",
                 linewidth=1.5,
+                label="goal region (uniform)" if uniform else "goal truncation box",
             )
         )
     if isinstance(goal, TruncatedGaussian | Gaussian):
@@ -61,17 +63,22 @@ def _draw_goal(ax: Axes, setup: Setup) -> None:
             else goal.covariance_matrix
         ).numpy()
         for s in (1.0, 2.0):
-            ax.plot(*_ellipse_xy(mean, cov, s).T, color=BLUE, linewidth=1)
-        ax.plot(*mean, "o", color="gold", markeredgecolor="k", markersize=7)
+            label = "goal 1- and 2-sigma" if s == 1.0 else None
+            ax.plot(*_ellipse_xy(mean, cov, s).T, color=BLUE, linewidth=1, label=label)
+        ax.plot(*mean, "o", color="gold", markeredgecolor="k", markersize=7, label="goal mean")
     if isinstance(goal, Dirac):
-        ax.plot(*goal.loc.numpy(), "o", color=BLUE, markersize=8)
+        ax.plot(*goal.loc.numpy(), "o", color=BLUE, markersize=8, label="goal point")
     if isinstance(goal, GMM):
-        for m, c in zip(goal.locs.numpy(), goal.covariance_matrices.numpy(), strict=True):
+        for k, (m, c) in enumerate(
+            zip(goal.locs.numpy(), goal.covariance_matrices.numpy(), strict=True)
+        ):
             for s in (1.0, 2.0):
-                ax.plot(*_ellipse_xy(m, c, s).T, color=BLUE, linewidth=1)
-            ax.plot(*m, "o", color="gold", markeredgecolor="k", markersize=7)
+                label = "goal components, 1- and 2-sigma" if k == 0 and s == 1.0 else None
+                ax.plot(*_ellipse_xy(m, c, s).T, color=BLUE, linewidth=1, label=label)
+            label = "component means" if k == 0 else None
+            ax.plot(*m, "o", color="gold", markeredgecolor="k", markersize=7, label=label)
     if setup.positives is not None:
-        ax.plot(*setup.positives.numpy().T, ".", color=BLUE, markersize=3)
+        ax.plot(*setup.positives.numpy().T, ".", color=BLUE, markersize=3, label="goal samples")
 
 
 def plot_plan(
@@ -88,23 +95,32 @@ def plot_plan(
     world = config.world
     fig = Figure(figsize=(6.0, 6.0 * np.ptp(world.bounds[1]) / np.ptp(world.bounds[0])))
     ax = fig.subplots()
-    for x, y, r in world.obstacles:
-        ax.add_patch(Circle((x, y), r, color="black"))
+    for i, (x, y, r) in enumerate(world.obstacles):
+        ax.add_patch(Circle((x, y), r, color="black", label="obstacles" if i == 0 else None))
     _draw_goal(ax, setup)
     color = PURPLE if config.projection == "I" else ORANGE
     means = trajectory.means[:, :2].numpy()
     covs = trajectory.covariances[:, :2, :2].numpy()
-    for m, c in zip(means, covs, strict=True):
-        ax.plot(*_ellipse_xy(m, c, 2.0).T, color=color, linewidth=0.6, alpha=0.6)
-    ax.plot(*_ellipse_xy(means[-1], covs[-1], 2.0).T, color=color, linewidth=2.0)
+    for i, (m, c) in enumerate(zip(means, covs, strict=True)):
+        label = "2-sigma position belief per step" if i == 0 else None
+        ax.plot(*_ellipse_xy(m, c, 2.0).T, color=color, linewidth=0.6, alpha=0.6, label=label)
+    ax.plot(
+        *_ellipse_xy(means[-1], covs[-1], 2.0).T,
+        color=color,
+        linewidth=2.0,
+        label="terminal belief (2-sigma)",
+    )
     points = trajectory.sigma_points[..., :2].reshape(-1, 2).numpy()
-    ax.plot(*points.T, ".", color=color, markersize=1.5, alpha=0.5)
-    ax.plot(*means.T, ":", color=color, linewidth=2.0)
-    ax.plot(*means[0], "o", color="red", markersize=8)
+    ax.plot(*points.T, ".", color=color, markersize=1.5, alpha=0.5, label="sigma points")
+    ax.plot(*means.T, ":", color=color, linewidth=2.0, label="mean path")
+    ax.plot(*means[0], "o", color="red", markersize=8, label="start")
     (x0, x1), (y0, y1) = world.bounds
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=3, fontsize=7, frameon=False)
     ax.set_title(
         f"{config.goal} goal, {config.projection}-projection, beta = {config.beta:g}, "
         f"route {report['homotopy']}",
