@@ -354,3 +354,41 @@ def test_bad_recording_argument(tmp_path: Path) -> None:
         viz.open_recording(tmp_path)
     with viz.open_recording(tmp_path / "r.rrd") as rec, pytest.raises(ValueError, match="step"):
         rec.set_step(1.5)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["plan", "dubins", "--goal", "uniform", "--reduced"],
+        ["plan", "ball", "--reduced", "--no-progress"],
+        ["solve", "--reduced", "--execute", "2", "--no-progress"],
+    ],
+    ids=["dubins", "ball", "solve"],
+)
+def test_figures_have_units_legends_and_panel_titles(args, tmp_path, monkeypatch):
+    """Every panel of the three figures: axis labels in metres, a title; a legend per figure."""
+    from matplotlib.figure import Figure
+    from typer.testing import CliRunner
+
+    import skillplan.cli.plan_ball
+    import skillplan.cli.plan_dubins
+    import skillplan.cli.solve  # noqa: F401
+    from skillplan.cli import app, plan_app
+
+    if not any(g.typer_instance is plan_app for g in app.registered_groups):
+        app.add_typer(plan_app, name="plan")
+    saved: list[Figure] = []
+    save = Figure.savefig
+    monkeypatch.setattr(
+        Figure, "savefig", lambda fig, *a, **k: (saved.append(fig), save(fig, *a, **k))
+    )
+    png = tmp_path / "figure.png"
+    result = CliRunner().invoke(app, [*args, "--figure", str(png)])
+    assert result.exit_code == 0, result.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (fig,) = saved
+    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    assert legends and all(len(legend.get_texts()) >= 3 for legend in legends)
+    for ax in fig.axes:
+        assert ax.get_xlabel().endswith("(m)") and ax.get_ylabel().endswith("(m)")
+        assert ax.get_title()

@@ -92,8 +92,12 @@ def record_solve(result: SolveResult, path: str | Path) -> Path:
 
 
 def plot_solve(result: SolveResult, path: str | Path) -> Path:
-    """Top (x-y) and side (x-z) views: cabinet, goal samples, predicted particles, outcomes."""
+    """Top (x-y) and side (x-z) views: cabinet, goal samples, the object's predicted centre
+    of mass before the pushes (step 0, the initial belief) and after each push (step s),
+    the planned pushes as arrows (the first shared by all particles, later ones on
+    :data:`_ARROWS` particles), the executions' pushes and where they left the object."""
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Rectangle
 
     from skillplan.io import atomic_write_bytes
@@ -102,7 +106,11 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
     axes = fig.subplots(1, 2)
     goal, plan = result.goal, result.plan
     gcom = _com(result, goal.samples)
-    for ax, (i, j), label in zip(axes, ((0, 1), (0, 2)), ("y (m)", "z (m)"), strict=True):
+    plan_starts, plan_ends = (t.numpy() for t in plan.segments)
+    views = ((0, 1), (0, 2))
+    names = ("y (m)", "z (m)")
+    titles = ("top view (from above)", "side view (from the side, along y)")
+    for ax, (i, j), label, title in zip(axes, views, names, titles, strict=True):
         for box in result.scene.boards():
             lo, hi = box.lower, box.upper
             # a board that covers the view (top and shelves from above, walls from the
@@ -123,25 +131,45 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
         ax.scatter(gcom[:, i], gcom[:, j], s=2, c="tab:gray", alpha=0.2, label="goal samples")
         for s, poses in enumerate(plan.poses):
             c = _com(result, poses)
-            ax.scatter(c[:, i], c[:, j], s=4, alpha=0.5, label=f"predicted, step {s}")
+            name = "step 0: belief before the pushes" if s == 0 else f"predicted after push {s}"
+            ax.scatter(c[:, i], c[:, j], s=4, alpha=0.5, color=f"C{s}", label=name)
+        for s in range(1, len(plan.poses)):
+            pick = slice(0, 1) if s == 1 else slice(0, _ARROWS)
+            for a, b in zip(plan_starts[s - 1][pick], plan_ends[s - 1][pick], strict=True):
+                ax.annotate(
+                    "",
+                    xy=(b[i], b[j]),
+                    xytext=(a[i], a[j]),
+                    arrowprops={"arrowstyle": "->", "color": f"C{s}", "lw": 1.6},
+                )
+            ax.add_line(Line2D([], [], color=f"C{s}", lw=1.6, label=f"push {s} (pusher path)"))
         if result.executions:
+            for e in result.executions:
+                for a, b in zip(e.starts, e.ends, strict=True):
+                    ax.plot([a[i], b[i]], [a[j], b[j]], color="tab:purple", lw=0.5, alpha=0.4)
+            ax.add_line(Line2D([], [], color="tab:purple", lw=0.5, label="executed pushes"))
             final = _com(result, np.stack([e.poses[-1] for e in result.executions]))
             ok = np.array([e.success for e in result.executions])
-            ax.scatter(final[ok, i], final[ok, j], marker="x", c="g", label="executed: in")
-            ax.scatter(final[~ok, i], final[~ok, j], marker="x", c="r", label="executed: out")
+            for hit, color, name in ((ok, "g", "executed: in"), (~ok, "r", "executed: out")):
+                if hit.any():
+                    ax.scatter(final[hit, i], final[hit, j], marker="x", c=color, label=name)
         ax.set_xlabel("x (m)")
         ax.set_ylabel(label)
         ax.set_aspect("equal")
-    axes[0].legend(fontsize=7, loc="upper left")
+        ax.set_title(title, fontsize=10)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.subplots_adjust(bottom=0.2, top=0.83)
     rep = result.report
     fig.suptitle(
         f"{rep['scene']}: {rep['num_steps']} push(es), predicted success "
         f"{rep['predicted_success']:.2f}"
         + (
-            f", executed {rep['executed_success_rate']:.2f}"
+            f", executed {rep['executed_success_rate']:.2f} over {rep['executions']} runs"
             if "executed_success_rate" in rep
             else ""
         )
+        + "\nthe object's centre of mass: predicted particles and goal samples"
     )
     import io
 
