@@ -76,7 +76,7 @@ USAGE_ERRORS = [
     (["solve", "--particles", "abc"], "Invalid value for '--particles'"),
     (["train", "--out", "m.safetensors"], "Missing option '--data'"),
     (["plan", "ball", "--no-such-option"], "No such option: --no-such-option"),
-    (["plan", "ball", "--goal-cov", "1", "2"], "'--goal-cov' requires 4 arguments"),
+    (["plan", "ball", "--goal-cov"], "'--goal-cov' requires an argument"),
     (["collect", "--out"], "'--out' requires an argument"),
     (["plan", "nonsense"], "No such command 'nonsense'"),
 ]
@@ -182,3 +182,32 @@ def test_writing_a_recording_prints_no_rerun_banner(tmp_path):
     assert proc.stderr == ""
     homes = [os.environ["HOME"], os.environ["XDG_CONFIG_HOME"], os.environ["XDG_DATA_HOME"]]
     assert not [p for home in homes for p in Path(home).rglob("*") if "rerun" in p.name.lower()]
+
+
+def _report(*args: str) -> tuple[dict, str]:
+    """``skillplan ARGS --json -`` in a subprocess: (report, stderr)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", *args, "--json", "-"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(proc.stdout), proc.stderr
+
+
+def test_one_spelling_for_vectors_and_for_the_fast_settings():
+    """Vectors are one comma-separated argument in every command; --quick is --reduced."""
+    goal = ["--goal-center", "10,0.5", "--goal-cov", "0.04,0,0,0.01", "--no-progress"]
+    quick, _ = _report("plan", "ball", "--quick", *goal)
+    reduced, _ = _report("plan", "ball", "--reduced", *goal)
+    assert quick["goal_mean"] == [10.0, 0.5] and quick["goal_cov"] == [[0.04, 0.0], [0.0, 0.01]]
+    assert quick["config"] == reduced["config"]
+    dubins, err = _report("plan", "dubins", "--quick", "--goal-center", "2.2,0", "--no-progress")
+    assert dubins["config"]["goal_center"] == [2.2, 0.0] and dubins["config"]["horizon"] == 15
+    assert err == ""  # --no-progress: no bar
+
+
+def test_plan_arm_has_reduced_and_no_progress():
+    report, err = _report("plan", "arm", "--reduced", "--no-progress")
+    assert report["config"]["object_poses"] == 2 and report["config"]["trials"] == 1
+    assert report["config"]["samples"] == 20 and err == ""

@@ -13,13 +13,14 @@ from skillplan.cli.common import (
     bench_app,
     check_outputs,
     emit,
+    reduced_option,
     seed_everything,
 )
 
 
 @bench_app.command("core")
 def core(
-    quick: Annotated[bool, typer.Option(help="Tiny sizes (a smoke test).")] = False,
+    quick: Annotated[bool, reduced_option("Tiny sizes (a smoke test)")] = False,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -41,7 +42,7 @@ def plan(
         list[str] | None,
         typer.Option(help="Task(s) to time (repeatable); default: every registered task."),
     ] = None,
-    quick: Annotated[bool, typer.Option(help="Reduced settings (a smoke test).")] = False,
+    quick: Annotated[bool, reduced_option("Reduced settings (a smoke test)")] = False,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -62,7 +63,7 @@ def plan(
 @bench_app.command("solve")
 def solve(
     scene: Annotated[str, typer.Option(help="Scene name or TOML file.")] = "cabinet-tall",
-    quick: Annotated[bool, typer.Option(help="Small sizes, no full solve (a smoke test).")] = False,
+    quick: Annotated[bool, reduced_option("Small sizes, no full solve (a smoke test)")] = False,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:

@@ -18,6 +18,7 @@ from skillplan.cli.common import (
     bench_app,
     check_outputs,
     emit,
+    reduced_option,
     seed_everything,
 )
 
@@ -36,7 +37,10 @@ def collect(
         bool, typer.Option("--resume", help="Continue (or verify) the dataset already in --out.")
     ] = False,
     pusher: Annotated[
-        str, typer.Option(help="ee: kinematic end effector; kuka: the KUKA iiwa driven by IK.")
+        str,
+        typer.Option(
+            help="ee: kinematic end effector; kuka: the KUKA iiwa driven by IK.", metavar="ee|kuka"
+        ),
     ] = "ee",
     noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = 5,
     shard_size: Annotated[int, typer.Option(help="Pushes per shard.")] = 200,
@@ -120,6 +124,9 @@ def bench_collect(
         ),
     ] = "local",
     repeats: Annotated[int, typer.Option(help="Rounds of the --backend ray comparison.")] = 3,
+    reduced: Annotated[
+        bool, reduced_option("At most 100 pushes and one round (a smoke test)")
+    ] = False,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -136,6 +143,8 @@ def bench_collect(
 
     check_outputs({"--json": json_path})
     seed_everything(seed)
+    if reduced:
+        pushes, repeats = min(pushes, 100), 1
     if check_backend(backend) == "ray":
         report = benchmark_backends(pushes, workers, repeats, pusher, seed)
     else:

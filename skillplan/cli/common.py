@@ -47,10 +47,49 @@ def _check_seed(seed: int) -> int:
     return seed
 
 
+def parse_numbers(option: str, text: str | None, size: int) -> tuple[float, ...] | None:
+    """Parse ``--option 'a,b,c'`` into ``size`` floats (``None``, not given, passes through).
+
+    Every command spells a vector the same way: one argument, comma-separated.
+    """
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{option} must be {size} comma-separated numbers, got {text!r}") from None
+    if len(values) != size:
+        raise ValueError(f"{option} must be {size} comma-separated numbers, got {text!r}")
+    return values
+
+
 SeedOption = Annotated[
-    int, typer.Option(help="Random seed (recorded in the report).", callback=_check_seed)
+    int,
+    typer.Option(
+        help="Random seed (recorded in the report).", callback=_check_seed, metavar="SEED"
+    ),
 ]
-DeviceOption = Annotated[str, typer.Option(help="Torch device, e.g. cpu or cuda.")]
+DeviceOption = Annotated[
+    str, typer.Option(help="Torch device: cpu, cuda or cuda:N.", metavar="cpu|cuda[:N]")
+]
+
+
+def reduced_option(help: str) -> Any:
+    """``--reduced`` (every command's name for its fast settings), also spelled ``--quick``."""
+    return typer.Option("--reduced", "--quick", help=f"{help} (--quick: the same).")
+
+
+ProgressOption = Annotated[bool, typer.Option(help="Show progress bars.")]
+GoalCenterOption = Annotated[
+    str | None, typer.Option(help="Goal centre 'x,y' (default: the scene's).", metavar="X,Y")
+]
+GoalCovOption = Annotated[
+    str | None,
+    typer.Option(
+        help="Goal covariance 'a,b,c,d', row-major 2x2 (default: the scene's).",
+        metavar="A,B,C,D",
+    ),
+]
 STDOUT = Path("-")
 """``--json -``: the full report on stdout, in place of the summary."""
 JsonOption = Annotated[
@@ -62,21 +101,31 @@ JsonOption = Annotated[
     ),
 ]
 RerunOption = Annotated[
-    Path | None, typer.Option("--rerun", help="Write a Rerun recording (.rrd) here.")
+    Path | None,
+    typer.Option("--rerun", help="Write a Rerun recording (.rrd) here.", metavar="PATH.rrd"),
 ]
 BackendOption = Annotated[
-    str, typer.Option(help="local: this process; ray: independent units as Ray tasks.")
+    str,
+    typer.Option(
+        help="local: this process; ray: independent units as Ray tasks.", metavar="local|ray"
+    ),
 ]
 WorkersOption = Annotated[
     int | None,
-    typer.Option(help="CPUs of the local Ray runtime (--backend ray; default: all cores)."),
+    typer.Option(
+        help="CPUs of the local Ray runtime (--backend ray; default: all cores).", metavar="N"
+    ),
 ]
 AddressOption = Annotated[
     str | None,
-    typer.Option(help="Ray cluster to join (host:port or auto; default: start a local one)."),
+    typer.Option(
+        help="Ray cluster to join (host:port or auto; default: start a local one).",
+        metavar="HOST:PORT|auto",
+    ),
 ]
 FigureOption = Annotated[
-    Path | None, typer.Option("--figure", help="Write a PNG figure here (matplotlib).")
+    Path | None,
+    typer.Option("--figure", help="Write a PNG figure here (matplotlib).", metavar="PATH.png"),
 ]
 
 

@@ -14,25 +14,18 @@ from skillplan.cli.common import (
     BackendOption,
     DeviceOption,
     JsonOption,
+    ProgressOption,
     RerunOption,
     SeedOption,
     WorkersOption,
     check_device,
     check_outputs,
     emit,
+    parse_numbers,
     plan_app,
+    reduced_option,
     seed_everything,
 )
-
-
-def _parse_pose(text: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(f"--object-pose must be 7 comma-separated numbers, got {text!r}") from None
-    if len(values) != 7:
-        raise ValueError(f"--object-pose needs x,y,z,qx,qy,qz,qw (7 numbers), got {len(values)}")
-    return values
 
 
 @plan_app.command("arm")
@@ -46,7 +39,10 @@ def arm(
     ] = 100,
     object_pose: Annotated[
         str | None,
-        typer.Option(help="One user object pose 'x,y,z,qx,qy,qz,qw' instead of random ones."),
+        typer.Option(
+            help="One user object pose 'x,y,z,qx,qy,qz,qw' instead of random ones.",
+            metavar="X,Y,Z,QX,QY,QZ,QW",
+        ),
     ] = None,
     iterations: Annotated[int, typer.Option(help="MPPI iterations I.")] = 30,
     num_samples: Annotated[int, typer.Option(help="MPPI samples N per iteration.")] = 500,
@@ -61,6 +57,14 @@ def arm(
         ),
     ] = "reachable",
     ik_restarts: Annotated[int, typer.Option(help="IK attempts per goal sample.")] = 10,
+    reduced: Annotated[
+        bool,
+        reduced_option(
+            "2 object poses x 1 trial, 20 samples, 8 MPPI iterations of 64 samples, 3 IK "
+            "restarts (overrides those options)"
+        ),
+    ] = False,
+    progress: ProgressOption = True,
     seed: SeedOption = 0,
     device: DeviceOption = "cpu",
     backend: BackendOption = "local",
@@ -75,6 +79,7 @@ def arm(
         skillplan plan arm --object-poses 100 --trials 10 --json arm.json
         skillplan plan arm --object-poses 100 --trials 10 --backend ray --address auto
         skillplan plan arm --object-poses 2 --trials 1 --seeding none --rerun arm.rrd
+        skillplan plan arm --reduced --no-progress
         skillplan plan arm --object-poses 1 --object-pose 0.6,0,0.019,0,0.7071068,0,0.7071068
     """
     from skillplan.devices import check_recording
@@ -97,17 +102,20 @@ def arm(
         object_poses=object_poses,
         trials=trials,
         samples=samples,
-        object_pose=None if object_pose is None else _parse_pose(object_pose),
+        object_pose=parse_numbers("--object-pose", object_pose, 7),
         planner=planner,
         ik=replace(defaults.ik, restarts=ik_restarts),
     )
+    if reduced:
+        pose = config.object_pose
+        config = replace(task.Config.reduced(), object_pose=pose, object_poses=1 if pose else 2)
     seed_everything(seed)
     check_backend(backend, address, workers, dev)
     report = task.run(
         config,
         seed=seed,
         rerun=None if rerun is None else str(rerun),
-        progress=True,
+        progress=progress,
         backend=backend,
         workers=workers,
         address=address,

@@ -10,13 +10,17 @@ from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
     FigureOption,
+    GoalCenterOption,
+    GoalCovOption,
     JsonOption,
     RerunOption,
     SeedOption,
     check_device,
     check_outputs,
     emit,
+    parse_numbers,
     plan_app,
+    reduced_option,
     seed_everything,
 )
 
@@ -24,7 +28,11 @@ from skillplan.cli.common import (
 @plan_app.command("ball")
 def ball(
     objective: Annotated[
-        str, typer.Option(help="kl, ce (I-projection), logpdf or deterministic (point planners).")
+        str,
+        typer.Option(
+            help="kl, ce (I-projection), logpdf or deterministic (point planners).",
+            metavar="kl|ce|logpdf|deterministic",
+        ),
     ] = "kl",
     rollouts: Annotated[
         int, typer.Option(help="Stochastic rollouts for the evaluation (split over point plans).")
@@ -33,13 +41,8 @@ def ball(
         int, typer.Option(help="Goal samples (one plan each) for logpdf / deterministic.")
     ] = 50,
     horizon: Annotated[int, typer.Option(help="Passive steps after the launch.")] = 100,
-    goal_mean: Annotated[
-        tuple[float, float] | None, typer.Option(help="Goal mean X Y (default: the scene's).")
-    ] = None,
-    goal_cov: Annotated[
-        tuple[float, float, float, float] | None,
-        typer.Option(help="Goal covariance, row-major S11 S12 S21 S22 (default: the scene's)."),
-    ] = None,
+    goal_center: GoalCenterOption = None,
+    goal_cov: GoalCovOption = None,
     cem_iterations: Annotated[int, typer.Option(help="CEM iterations I.")] = 50,
     cem_samples: Annotated[int, typer.Option(help="CEM samples per iteration N.")] = 500,
     cem_elites: Annotated[int, typer.Option(help="CEM elites K.")] = 20,
@@ -50,7 +53,7 @@ def ball(
         str, typer.Option(help="Launch-velocity coordinates CEM searches: aim or world.")
     ] = "aim",
     reduced: Annotated[
-        bool, typer.Option(help="Fast test settings (overrides the CEM / sample options).")
+        bool, reduced_option("Fast test settings (overrides the CEM / sample options)")
     ] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar over the plans.")] = True,
     seed: SeedOption = 0,
@@ -74,7 +77,7 @@ def ball(
 
       skillplan plan ball --objective deterministic --reduced
 
-      skillplan plan ball --goal-mean 10 0.5 --goal-cov 0.04 0 0 0.01
+      skillplan plan ball --goal-center 10,0.5 --goal-cov 0.04,0,0,0.01
     """
     from skillplan.devices import check_recording
     from skillplan.tasks import ball as task
@@ -88,10 +91,12 @@ def ball(
         "rollouts": rollouts,
         "velocity_frame": velocity_frame,
     }
-    if goal_mean is not None:
-        settings["goal_mean"] = tuple(goal_mean)
-    if goal_cov is not None:
-        settings["goal_covariance"] = (tuple(goal_cov[:2]), tuple(goal_cov[2:]))
+    center = parse_numbers("--goal-center", goal_center, 2)
+    cov = parse_numbers("--goal-cov", goal_cov, 4)
+    if center is not None:
+        settings["goal_mean"] = center
+    if cov is not None:
+        settings["goal_covariance"] = (cov[:2], cov[2:])
     if reduced:
         config = task.Config.reduced(**settings)
     else:

@@ -10,39 +10,35 @@ from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
     FigureOption,
+    GoalCenterOption,
+    GoalCovOption,
     JsonOption,
+    ProgressOption,
     RerunOption,
     SeedOption,
     check_device,
     check_outputs,
     emit,
+    parse_numbers,
     plan_app,
+    reduced_option,
 )
-
-
-def _numbers(name: str, text: str | None, size: int) -> tuple[float, ...] | None:
-    """Parse ``"a,b,c"`` into ``size`` floats (``None`` passes through)."""
-    if text is None:
-        return None
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(f"{name} must be {size} comma-separated numbers, got {text!r}") from None
-    if len(values) != size:
-        raise ValueError(f"{name} must be {size} comma-separated numbers, got {text!r}")
-    return values
 
 
 @plan_app.command("dubins")
 def dubins(
     goal: Annotated[
         str,
-        typer.Option(help="Goal family: uniform, dirac, gaussian, truncated, classifier, gmm."),
+        typer.Option(
+            help="Goal family: uniform, dirac, gaussian, truncated, classifier, gmm.",
+            metavar="uniform|dirac|gaussian|truncated|classifier|gmm",
+        ),
     ] = "uniform",
     projection: Annotated[
         str | None,
         typer.Option(
-            help="I or M (default: M for uniform/dirac/truncated, I for gaussian/classifier/gmm)."
+            help="I or M (default: M for uniform/dirac/truncated, I for gaussian/classifier/gmm).",
+            metavar="I|M",
         ),
     ] = None,
     beta: Annotated[float, typer.Option(help="Unscented sigma-point spread (paper: 2).")] = 2.0,
@@ -60,18 +56,15 @@ def dubins(
         int, typer.Option(help="GMM mode (0 or 1) the seed drives to (I-projection picks it).")
     ] = 0,
     start: Annotated[
-        str | None, typer.Option(help="Start mean 'x,y,phi' (default: the map's).")
+        str | None,
+        typer.Option(help="Start mean 'x,y,phi' (default: the map's).", metavar="X,Y,PHI"),
     ] = None,
-    goal_center: Annotated[
-        str | None, typer.Option(help="Goal centre 'x,y' (default: the map's).")
-    ] = None,
-    goal_cov: Annotated[
-        str | None, typer.Option(help="Gaussian goal covariance 'a,b,c,d' (row-major 2x2).")
-    ] = None,
+    goal_center: GoalCenterOption = None,
+    goal_cov: GoalCovOption = None,
     reduced: Annotated[
-        bool,
-        typer.Option(help="Fast setting: T = 15, 60 iterations, a half-scale map, psi_max 1.2."),
+        bool, reduced_option("Fast setting: T = 15, 60 iterations, a half-scale map, psi_max 1.2")
     ] = False,
+    progress: ProgressOption = True,
     seed: SeedOption = 0,
     device: DeviceOption = "cpu",
     json_path: JsonOption = None,
@@ -96,7 +89,7 @@ def dubins(
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     if check_device(device).type != "cpu":
         raise ValueError("the dubins task runs on the CPU (its NLP backends are SciPy's)")
-    cov = _numbers("--goal-cov", goal_cov, 4)
+    cov = parse_numbers("--goal-cov", goal_cov, 4)
     settings: dict[str, Any] = {
         "goal": goal,
         "projection": projection,
@@ -104,13 +97,13 @@ def dubins(
         "backend": backend,
         "init_route": init_route,
         "init_mode": init_mode,
-        "start": _numbers("--start", start, 3),
-        "goal_center": _numbers("--goal-center", goal_center, 2),
+        "start": parse_numbers("--start", start, 3),
+        "goal_center": parse_numbers("--goal-center", goal_center, 2),
         "goal_covariance": None if cov is None else ((cov[0], cov[1]), (cov[2], cov[3])),
     }
     if iterations is not None:
         settings["iterations"] = iterations
     config = Config.reduced(**settings) if reduced else Config(**settings)
     seed_everything(seed)
-    report = run(config, seed=seed, rerun=rerun, progress=True, figure=figure)
+    report = run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)
     emit(report, json_path, summaries.dubins(report))

@@ -21,6 +21,7 @@ from skillplan.cli.common import (
     check_outputs,
     emit,
     plan_app,
+    reduced_option,
     seed_everything,
 )
 
@@ -52,7 +53,7 @@ def intercept(
         int, typer.Option(help="Run seeds SEED .. SEED+N-1 and report intercept counts.")
     ] = 1,
     reduced: Annotated[
-        bool, typer.Option(help="Fast test settings (overrides the solver options).")
+        bool, reduced_option("Fast test settings (overrides the solver options)")
     ] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
     backend: BackendOption = "local",

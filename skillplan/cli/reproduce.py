@@ -16,14 +16,14 @@ from skillplan.cli.common import (
     app,
     check_outputs,
     emit,
+    reduced_option,
 )
 
 
 @app.command("reproduce")
 def reproduce(
     quick: Annotated[
-        bool,
-        typer.Option(help="Reduced settings (a few minutes on 2 cores) instead of the paper's."),
+        bool, reduced_option("Reduced settings (a few minutes on 2 cores) instead of the paper's")
     ] = False,
     only: Annotated[
         list[str] | None,

@@ -23,6 +23,7 @@ from skillplan.cli.common import (
     check_device,
     check_outputs,
     emit,
+    reduced_option,
     seed_everything,
 )
 
@@ -68,7 +69,7 @@ def solve(
         float, typer.Option(help="Predicted success at which a shorter plan is kept.")
     ] = 0.9,
     reduced: Annotated[
-        bool, typer.Option(help="Tiny search settings for tests and smoke runs.")
+        bool, reduced_option("Tiny search settings for tests and smoke runs")
     ] = False,
     loss: Annotated[
         str, typer.Option(help="Goal loss: ce (cross-entropy) or kl.", metavar="ce|kl")

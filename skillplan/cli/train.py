@@ -43,7 +43,9 @@ def train(
     out: Annotated[
         Path, typer.Option("--out", help="Checkpoint (.safetensors); the card goes beside it.")
     ],
-    model: Annotated[str, typer.Option("--model", help="mdn or regressor.")] = "mdn",
+    model: Annotated[
+        str, typer.Option("--model", help="mdn or regressor.", metavar="mdn|regressor")
+    ] = "mdn",
     components: Annotated[
         int | None,
         typer.Option(

@@ -291,8 +291,10 @@ def test_cli_bad_input_exits_2_with_one_line() -> None:
     cases = [
         ["--objective", "entropy"],
         ["--rollouts", "0"],
-        ["--goal-cov", "0.01", "0.02", "0.02", "0.01"],
-        ["--goal-mean", "40", "0"],
+        ["--goal-cov", "0.01,0.02,0.02,0.01"],  # not positive definite
+        ["--goal-center", "40,0"],  # outside the map
+        ["--goal-cov", "0.01 0 0 0.01"],  # one spelling: comma-separated
+        ["--goal-center", "10", "0"],
     ]
     check_cli_errors(["plan", "ball", "--reduced"], cases)
 
