@@ -62,8 +62,10 @@ def temp_files(*folders: Path) -> list[Path]:
 
 @pytest.mark.parametrize("sig", SIGNALS, ids=lambda s: s.name)
 def test_interrupted_collect_keeps_only_finished_shards(tmp_path: Path, sig: signal.Signals):
-    """The dataset directory holds the shards finished before the signal, listed in a valid
-    manifest (``--resume`` continues it); the report is not written; workers are gone."""
+    """The dataset directory holds the shards finished before the signal in a valid manifest
+    (``--resume`` continues it): all but perhaps the last one written, whose entry the
+    signal can beat (a complete, checksummed file that ``--resume`` adopts, as after a
+    kill); the report is not written."""
     out, report = tmp_path / "ds", tmp_path / "report.json"
     args = ["collect", "--out", str(out), "--pushes", "2000", "--shard-size", "5"]
     code, stderr = interrupt([*args, "--workers", "2", "--json", str(report)], sig)
@@ -71,8 +73,9 @@ def test_interrupted_collect_keeps_only_finished_shards(tmp_path: Path, sig: sig
     assert not report.exists() and not temp_files(tmp_path)
     manifest = json.loads((out / "manifest.json").read_text())
     listed = {entry["name"] for entry in manifest["shards"]}
-    assert listed == {p.name for p in out.glob("shard-*.npz")}
-    assert len(listed) < 400  # interrupted well before the end
+    written = {p.name for p in out.glob("shard-*.npz")}
+    assert listed <= written and len(written - listed) <= 1, (listed, written)
+    assert len(written) < 400  # interrupted well before the end
 
 
 @pytest.mark.parametrize("sig", SIGNALS, ids=lambda s: s.name)
