@@ -44,8 +44,10 @@ def interrupt(args: list[str], sig: signal.Signals, started: float = 60) -> tupl
 
 
 def messages(stderr: str) -> list[str]:
-    """The stderr lines that are not (redrawn or cleared) progress bars."""
-    return [s for s in re.split(r"[\r\n]", stderr) if s.strip() and not BAR.search(s)]
+    """The stderr lines that are not (redrawn or cleared) progress bars: tqdm clears a
+    nested bar with spaces and a cursor-up escape, which are left out too."""
+    text = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", stderr)
+    return [s.strip() for s in re.split(r"[\r\n]", text) if s.strip() and not BAR.search(s)]
 
 
 def check_interrupted(code: int, stderr: str, sig: signal.Signals) -> None:
