@@ -206,8 +206,10 @@ def _run_pool(
         for future in as_completed(futures):
             yield future.result()
     except BaseException:  # interrupted, or the caller failed: stop the shards in flight now
+        # SIGKILL: a worker holds nothing to clean up (this process writes every file), and
+        # one forked a moment ago may still run the parent's SIGTERM handler
         for process in list((pool._processes or {}).values()):
-            process.terminate()
+            process.kill()
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
