@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -84,6 +85,40 @@ def test_unknown_option_is_a_usage_error():
     assert result.exit_code == 2
 
 
+USAGE_ERRORS = [
+    (["solve", "--particles", "abc"], "Invalid value for '--particles'"),
+    (["train", "--out", "m.safetensors"], "Missing option '--data'"),
+    (["plan", "ball", "--no-such-option"], "No such option: --no-such-option"),
+    (["plan", "ball", "--goal-cov"], "'--goal-cov' requires an argument"),
+    (["collect", "--out"], "'--out' requires an argument"),
+    (["plan", "nonsense"], "No such command 'nonsense'"),
+]
+
+
+def test_usage_errors_exit_2_with_one_line():
+    """Click's usage errors through the real entry point: one line naming the flag, not a box."""
+    from tests.tasks.check import _CLI_ERRORS_SCRIPT
+
+    cases = [args for args, _ in USAGE_ERRORS]
+    script = _CLI_ERRORS_SCRIPT.format(cases=cases, command=[])
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True
+    )
+    results = json.loads(proc.stdout.strip().splitlines()[-1])
+    for (code, err), (args, message) in zip(results, USAGE_ERRORS, strict=True):
+        assert code == 2, (args, err)
+        assert err.count("\n") == 1 and err.startswith("skillplan: error: "), (args, err)
+        assert message in err, (args, err)
+
+
+def test_bare_group_still_prints_its_help():
+    proc = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", "plan"], capture_output=True, text=True
+    )
+    assert proc.returncode == 2 and "ball" in proc.stdout and "dubins" in proc.stdout
+    assert proc.stderr == ""
+
+
 def test_the_command_line_loads_without_the_heavy_libraries():
     """``skillplan --help`` answers before torch, NumPy, PyBullet, Rerun, trimesh or SciPy
     load: the command modules import them when a command runs."""
@@ -107,3 +142,85 @@ def test_unknown_devices_are_refused_by_name():
         with pytest.raises(ValueError, match="unknown device"):
             check_device(bad)
     assert check_device("cpu").type == "cpu"
+
+
+def test_summary_by_default_and_the_full_report_with_json_dash(tmp_path):
+    """stdout: a few lines with the headline numbers of the report written to --json PATH;
+    with --json - the report itself, the same as the file (wall times aside)."""
+    import skillplan.cli.plan_ball  # noqa: F401  (registers ``plan ball``)
+
+    out = tmp_path / "ball.json"
+    args = ["plan", "ball", "--reduced", "--no-progress"]
+    summary = runner.invoke(app, [*args, "--json", str(out)])
+    assert summary.exit_code == 0, summary.output
+    report = json.loads(out.read_text())
+    lines = summary.stdout.splitlines()
+    assert len(lines) <= 4 and f"KL(fit || goal) = {report['kl_to_goal']:.3g}" in lines[0]
+    full = runner.invoke(app, [*args, "--json", "-"])
+    assert full.exit_code == 0, full.output
+    again = json.loads(full.stdout)
+    times = {"plan_time_s", "wall_time_s"}
+    assert {k: v for k, v in again.items() if k not in times} == {
+        k: v for k, v in report.items() if k not in times
+    }
+
+
+def test_bench_core_names_its_phases_on_stderr():
+    proc = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", "bench", "core", "--quick"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert proc.stderr.splitlines() == [
+        "unscented rollout: batched against a Python loop",
+        "one MPPI iteration: ours against pytorch_mppi",
+    ]
+    assert proc.stdout.startswith("seed 0, threads 1\nunscented_rollout: batch 20")
+
+
+def test_writing_a_recording_prints_no_rerun_banner(tmp_path):
+    """Rerun's analytics notice ("Welcome to Rerun! ...", 20 lines) comes from its own
+    ``rerun`` CLI on a first run (``rerun analytics disable`` opts out); our commands use
+    the SDK only, which neither prints it nor writes analytics files. Checked with a fresh
+    home (the autouse fixture points HOME and XDG_* at a temp dir)."""
+    import os
+
+    rrd = tmp_path / "ball.rrd"
+    args = ["plan", "ball", "--reduced", "--no-progress", "--rerun", str(rrd)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", *args], capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and rrd.stat().st_size > 0, proc.stderr
+    assert proc.stderr == ""
+    homes = [os.environ["HOME"], os.environ["XDG_CONFIG_HOME"], os.environ["XDG_DATA_HOME"]]
+    assert not [p for home in homes for p in Path(home).rglob("*") if "rerun" in p.name.lower()]
+
+
+def _report(*args: str) -> tuple[dict, str]:
+    """``skillplan ARGS --json -`` in a subprocess: (report, stderr)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", *args, "--json", "-"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(proc.stdout), proc.stderr
+
+
+def test_one_spelling_for_vectors_and_for_the_fast_settings():
+    """Vectors are one comma-separated argument in every command; --quick is --reduced."""
+    goal = ["--goal-center", "10,0.5", "--goal-cov", "0.04,0,0,0.01", "--no-progress"]
+    quick, _ = _report("plan", "ball", "--quick", *goal)
+    reduced, _ = _report("plan", "ball", "--reduced", *goal)
+    assert quick["goal_mean"] == [10.0, 0.5] and quick["goal_cov"] == [[0.04, 0.0], [0.0, 0.01]]
+    assert quick["config"] == reduced["config"]
+    dubins, err = _report("plan", "dubins", "--quick", "--goal-center", "2.2,0", "--no-progress")
+    assert dubins["config"]["goal_center"] == [2.2, 0.0] and dubins["config"]["horizon"] == 15
+    assert err == ""  # --no-progress: no bar
+
+
+def test_plan_arm_has_reduced_and_no_progress():
+    report, err = _report("plan", "arm", "--reduced", "--no-progress")
+    assert report["config"]["object_poses"] == 2 and report["config"]["trials"] == 1
+    assert report["config"]["samples"] == 20 and err == ""

@@ -6,19 +6,21 @@ from typing import Annotated
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     JsonOption,
     SeedOption,
     bench_app,
     check_outputs,
     emit,
+    reduced_option,
     seed_everything,
 )
 
 
 @bench_app.command("core")
 def core(
-    quick: Annotated[bool, typer.Option(help="Tiny sizes (a smoke test).")] = False,
+    quick: Annotated[bool, reduced_option("Tiny sizes (a smoke test)")] = False,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -30,7 +32,8 @@ def core(
 
     check_outputs({"--json": json_path})
     seed_everything(seed)
-    emit(bench_core(quick=quick, seed=seed), json_path)
+    report = bench_core(quick=quick, seed=seed, phase=lambda label: typer.echo(label, err=True))
+    emit(report, json_path, summaries.timings(report))
 
 
 @bench_app.command("plan")
@@ -39,7 +42,7 @@ def plan(
         list[str] | None,
         typer.Option(help="Task(s) to time (repeatable); default: every registered task."),
     ] = None,
-    quick: Annotated[bool, typer.Option(help="Reduced settings (a smoke test).")] = False,
+    quick: Annotated[bool, reduced_option("Reduced settings (a smoke test)")] = False,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -58,21 +61,19 @@ def plan(
     modules = {name: get_task(name) for name in task or list(TASKS)}  # unknown names fail first
     load_before = load_average()
     report = {name: module.benchmark(quick=quick) for name, module in modules.items()}
-    emit(
-        {
-            **report,
-            "seed": seed,
-            "threads": torch.get_num_threads(),
-            "load_average": {"before": load_before, "after": load_average()},
-        },
-        json_path,
-    )
+    report = {
+        **report,
+        "seed": seed,
+        "threads": torch.get_num_threads(),
+        "load_average": {"before": load_before, "after": load_average()},
+    }
+    emit(report, json_path, summaries.timings(report))
 
 
 @bench_app.command("solve")
 def solve(
     scene: Annotated[str, typer.Option(help="Scene name or TOML file.")] = "cabinet-tall",
-    quick: Annotated[bool, typer.Option(help="Small sizes, no full solve (a smoke test).")] = False,
+    quick: Annotated[bool, reduced_option("Small sizes, no full solve (a smoke test)")] = False,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -96,4 +97,4 @@ def solve(
         )
     else:
         report = bench_solve(scene, seed=seed)
-    emit(report, json_path)
+    emit(report, json_path, summaries.timings(report))

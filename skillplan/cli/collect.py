@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
     BackendOption,
@@ -17,6 +18,7 @@ from skillplan.cli.common import (
     bench_app,
     check_outputs,
     emit,
+    reduced_option,
     seed_everything,
 )
 
@@ -35,7 +37,10 @@ def collect(
         bool, typer.Option("--resume", help="Continue (or verify) the dataset already in --out.")
     ] = False,
     pusher: Annotated[
-        str, typer.Option(help="ee: kinematic end effector; kuka: the KUKA iiwa driven by IK.")
+        str,
+        typer.Option(
+            help="ee: kinematic end effector; kuka: the KUKA iiwa driven by IK.", metavar="ee|kuka"
+        ),
     ] = "ee",
     noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = 5,
     shard_size: Annotated[int, typer.Option(help="Pushes per shard.")] = 200,
@@ -103,7 +108,7 @@ def collect(
         from skillplan.skills.record import record_pushes
 
         report["rerun"] = str(record_pushes(rerun, out))
-    emit(report, json_path)
+    emit(report, json_path, summaries.collect(report))
 
 
 @bench_app.command("collect")
@@ -119,6 +124,9 @@ def bench_collect(
         ),
     ] = "local",
     repeats: Annotated[int, typer.Option(help="Rounds of the --backend ray comparison.")] = 3,
+    reduced: Annotated[
+        bool, reduced_option("At most 100 pushes and one round (a smoke test)")
+    ] = False,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
@@ -135,8 +143,10 @@ def bench_collect(
 
     check_outputs({"--json": json_path})
     seed_everything(seed)
+    if reduced:
+        pushes, repeats = min(pushes, 100), 1
     if check_backend(backend) == "ray":
         report = benchmark_backends(pushes, workers, repeats, pusher, seed)
     else:
         report = benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed)
-    emit(report, json_path)
+    emit(report, json_path, summaries.timings(report))

@@ -8,7 +8,6 @@ it needs when it runs).
 from __future__ import annotations
 
 import glob
-import json
 import os
 import random
 import re
@@ -18,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from skillplan.io import atomic_write_json
+from skillplan.io import atomic_write_json, report_text
 
 if TYPE_CHECKING:
     import torch
@@ -48,29 +47,85 @@ def _check_seed(seed: int) -> int:
     return seed
 
 
+def parse_numbers(option: str, text: str | None, size: int) -> tuple[float, ...] | None:
+    """Parse ``--option 'a,b,c'`` into ``size`` floats (``None``, not given, passes through).
+
+    Every command spells a vector the same way: one argument, comma-separated.
+    """
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{option} must be {size} comma-separated numbers, got {text!r}") from None
+    if len(values) != size:
+        raise ValueError(f"{option} must be {size} comma-separated numbers, got {text!r}")
+    return values
+
+
 SeedOption = Annotated[
-    int, typer.Option(help="Random seed (recorded in the report).", callback=_check_seed)
+    int,
+    typer.Option(
+        help="Random seed (recorded in the report).", callback=_check_seed, metavar="SEED"
+    ),
 ]
-DeviceOption = Annotated[str, typer.Option(help="Torch device, e.g. cpu or cuda.")]
+DeviceOption = Annotated[
+    str, typer.Option(help="Torch device: cpu, cuda or cuda:N.", metavar="cpu|cuda[:N]")
+]
+
+
+def reduced_option(help: str) -> Any:
+    """``--reduced`` (every command's name for its fast settings), also spelled ``--quick``."""
+    return typer.Option("--reduced", "--quick", help=f"{help} (--quick: the same).")
+
+
+ProgressOption = Annotated[bool, typer.Option(help="Show progress bars.")]
+GoalCenterOption = Annotated[
+    str | None, typer.Option(help="Goal centre 'x,y' (default: the scene's).", metavar="X,Y")
+]
+GoalCovOption = Annotated[
+    str | None,
+    typer.Option(
+        help="Goal covariance 'a,b,c,d', row-major 2x2 (default: the scene's).",
+        metavar="A,B,C,D",
+    ),
+]
+STDOUT = Path("-")
+"""``--json -``: the full report on stdout, in place of the summary."""
 JsonOption = Annotated[
-    Path | None, typer.Option("--json", help="Write the machine-readable report here.")
+    Path | None,
+    typer.Option(
+        "--json",
+        help="Write the full report (JSON) to this file; - prints it instead of the summary.",
+        metavar="PATH",
+    ),
 ]
 RerunOption = Annotated[
-    Path | None, typer.Option("--rerun", help="Write a Rerun recording (.rrd) here.")
+    Path | None,
+    typer.Option("--rerun", help="Write a Rerun recording (.rrd) here.", metavar="PATH.rrd"),
 ]
 BackendOption = Annotated[
-    str, typer.Option(help="local: this process; ray: independent units as Ray tasks.")
+    str,
+    typer.Option(
+        help="local: this process; ray: independent units as Ray tasks.", metavar="local|ray"
+    ),
 ]
 WorkersOption = Annotated[
     int | None,
-    typer.Option(help="CPUs of the local Ray runtime (--backend ray; default: all cores)."),
+    typer.Option(
+        help="CPUs of the local Ray runtime (--backend ray; default: all cores).", metavar="N"
+    ),
 ]
 AddressOption = Annotated[
     str | None,
-    typer.Option(help="Ray cluster to join (host:port or auto; default: start a local one)."),
+    typer.Option(
+        help="Ray cluster to join (host:port or auto; default: start a local one).",
+        metavar="HOST:PORT|auto",
+    ),
 ]
 FigureOption = Annotated[
-    Path | None, typer.Option("--figure", help="Write a PNG figure here (matplotlib).")
+    Path | None,
+    typer.Option("--figure", help="Write a PNG figure here (matplotlib).", metavar="PATH.png"),
 ]
 
 
@@ -145,7 +200,7 @@ def check_outputs(outputs: dict[str, Path | None], directories: tuple[str, ...] 
         outputs: option (as the user typed it, e.g. ``"--json"``) -> path; ``None``: not asked for.
         directories: the options in ``outputs`` that name directories (``collect --out``).
     """
-    given = {option: path for option, path in outputs.items() if path is not None}
+    given = {option: p for option, p in outputs.items() if p is not None and p != STDOUT}
     seen: dict[Path, str] = {}
     for option, path in given.items():
         key = path.expanduser().resolve()
@@ -167,8 +222,12 @@ def check_outputs(outputs: dict[str, Path | None], directories: tuple[str, ...] 
                     stale.unlink(missing_ok=True)
 
 
-def emit(report: dict[str, Any], json_path: Path | None) -> None:
-    """Print the report and write it atomically to ``json_path`` if given."""
+def emit(report: dict[str, Any], json_path: Path | None, summary: list[str]) -> None:
+    """Print ``summary`` (or, with ``--json -``, the report) and write the report
+    atomically to ``json_path`` if it names a file."""
+    if json_path == STDOUT:
+        typer.echo(report_text(report), nl=False)
+        return
     if json_path is not None:
         atomic_write_json(json_path, report)
-    typer.echo(json.dumps(report, indent=2, default=str))
+    typer.echo("\n".join(summary))

@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from skillplan.backend import check_backend
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
     BackendOption,
@@ -20,6 +21,7 @@ from skillplan.cli.common import (
     check_outputs,
     emit,
     plan_app,
+    reduced_option,
     seed_everything,
 )
 
@@ -51,7 +53,7 @@ def intercept(
         int, typer.Option(help="Run seeds SEED .. SEED+N-1 and report intercept counts.")
     ] = 1,
     reduced: Annotated[
-        bool, typer.Option(help="Fast test settings (overrides the solver options).")
+        bool, reduced_option("Fast test settings (overrides the solver options)")
     ] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
     backend: BackendOption = "local",
@@ -126,4 +128,4 @@ def intercept(
             address=address,
             device=dev,
         )
-    emit(report, json_path)
+    emit(report, json_path, summaries.intercept(report))

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
     JsonOption,
@@ -43,7 +44,9 @@ def train(
     out: Annotated[
         Path, typer.Option("--out", help="Checkpoint (.safetensors); the card goes beside it.")
     ],
-    model: Annotated[str, typer.Option("--model", help="mdn or regressor.")] = "mdn",
+    model: Annotated[
+        str, typer.Option("--model", help="mdn or regressor.", metavar="mdn|regressor")
+    ] = "mdn",
     components: Annotated[
         int | None,
         typer.Option(
@@ -115,4 +118,5 @@ def train(
     report["commands"] = {"collect": _collect_command(manifest, data), "train": command}
     report["checkpoint"] = str(out)
     report["card"] = str(card_path(out))
-    emit(save_model(trained, out, report), json_path)
+    card = save_model(trained, out, report)
+    emit(card, json_path, summaries.train(card))
