@@ -36,8 +36,11 @@ def _run_reproduce(tmp_path: Path, *args: str) -> dict[str, Any]:
     )
     assert result.exit_code == 0, result.output
     report = json.loads(out.read_text())
-    # the printed table is the report's rows
+    # the printed table is the report's rows, and quick settings say that rows may miss
     assert markdown_table(report["rows"]) in result.output
+    assert "rows that miss the paper's figure (NOT reached, lower rates) are expected" in (
+        result.output
+    )
     return report
 
 

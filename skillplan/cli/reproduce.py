@@ -81,6 +81,12 @@ def reproduce(
         f"{len(report['runs'])} runs, seed {seed}, "
         f"{'quick' if quick else 'paper'} settings, {report['wall_time_s']:.0f} s"
     )
+    if quick:
+        footer += (
+            "\nquick settings search with a handful of samples and fewer runs: rows that "
+            "miss the paper's figure (NOT reached, lower rates) are expected; run without "
+            "--quick for the paper's settings"
+        )
     emit(report, json_path, [markdown_table(report["rows"]), "", footer])
     if report["failed"]:
         typer.echo(f"failed: {', '.join(report['failed'])}", err=True)
