@@ -36,8 +36,9 @@ def solve(report: Report) -> list[str]:
     for i, step in enumerate(steps, 1):
         p = step["params"]
         lines.append(
-            f"  push {i}: yaw {p['yaw_deg']:.1f} deg, height {100 * p['height']:.1f} cm, "
-            f"offset {100 * p['offset']:+.1f} cm, travel {100 * p['travel']:.1f} cm"
+            f"  push {i}: yaw {p['yaw_deg']:.1f} deg, height {100 * p['height']:.0f} % "
+            f"of its range, offset {100 * p['offset']:+.0f} % of the half-width, "
+            f"travel {100 * p['travel']:.1f} cm"
         )
     if report.get("executions"):
         replanned = " (re-planning after each push)" if report["replan"] else ""
