@@ -23,7 +23,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -42,6 +42,9 @@ from skillplan.skills.models import (
     PointRegressor,
     build_model,
 )
+
+if TYPE_CHECKING:
+    from skillplan.skills.scene import SceneConfig
 
 __all__ = ["CLASSES", "TrainConfig", "e3_comparison", "load_config", "tipping_height", "train"]
 
@@ -188,8 +191,11 @@ def _batched_loss(
     return total / float(weight.sum())
 
 
-def _object(root: Path, manifest: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
-    """Hull planes ``[F, 4]`` (inflated by the pusher radius) and card entry of the data's object.
+def _object(
+    root: Path, manifest: dict[str, Any]
+) -> tuple[SceneConfig, torch.Tensor, dict[str, Any]]:
+    """The data's scene, its object's hull planes ``[F, 4]`` (inflated by the pusher radius)
+    and the object's card entry.
 
     Raises:
         DatasetError: if the dataset's object cannot be rebuilt (its copy differs from
@@ -205,7 +211,7 @@ def _object(root: Path, manifest: dict[str, Any]) -> tuple[torch.Tensor, dict[st
         raise DatasetError(f"{root}: {err}") from err
     geometry = ObjectGeometry.load(scene.object)
     planes = torch.from_numpy(hull_planes(geometry, scene.pusher_radius)).float()
-    return planes, geometry.identity()
+    return scene, planes, geometry.identity()
 
 
 def train(
@@ -237,7 +243,7 @@ def train(
     t0 = time.perf_counter()
     train_all = load_dataset(data_dir, "train")
     heldout = load_dataset(data_dir, "val")
-    planes, obj = _object(Path(data_dir), train_all.manifest)
+    scene, planes, obj = _object(Path(data_dir), train_all.manifest)
     gen = torch.Generator().manual_seed(seed)
     monitor_rows = _monitor_mask(train_all, config.monitor_fraction, gen)
     fit, monitor = train_all.subset(~monitor_rows), train_all.subset(monitor_rows)
@@ -306,10 +312,7 @@ def train(
         )
     else:
         metrics["val_nll"] = None
-    from skillplan.skills.scene import dataset_scene
-
     manifest = train_all.manifest
-    scene = dataset_scene(data_dir, manifest)
     if h_tip is None:  # e.g. a flat object that no push toppled: no classes to compare
         skipped = {"skipped": "no training push toppled the object from its first resting pose"}
         e3: dict[str, Any] = {"middle": skipped}
