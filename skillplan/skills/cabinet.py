@@ -61,7 +61,7 @@ from skillplan._paths import SCENES_DIR, resolve_shipped
 from skillplan._schema import Field, parse_table, read_toml
 from skillplan.skills.boxes import Box, hull_points, quat_matrices
 from skillplan.skills.object_geometry import ObjectGeometry
-from skillplan.skills.objects import ObjectSpec, load_object
+from skillplan.skills.objects import ObjectSpec, load_object, names_shipped_object
 from skillplan.skills.sampling import _place
 
 __all__ = [
@@ -383,7 +383,7 @@ def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> Cabinet
 
 def _scene_object(value: str, source: Path | None) -> ObjectSpec:
     """The object a scene's ``mesh`` names: a shipped name, or a file beside the scene."""
-    if source is not None and ("/" in value or "." in value):
+    if source is not None and not names_shipped_object(value):
         return load_object(source.parent / value)
     return load_object(value)
 

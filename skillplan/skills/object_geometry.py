@@ -206,6 +206,7 @@ class ObjectGeometry:
 
     Attributes:
         spec: the object's file and physical properties.
+        digest: :func:`~skillplan.skills.objects.mesh_identity` of the mesh file's content.
         mesh: the mesh in metres (object frame; the convex hull if the file's mesh
             is not watertight).
         hull_vertices: ``[V, 3]`` convex-hull vertices (object frame); PyBullet's
@@ -220,6 +221,7 @@ class ObjectGeometry:
     """
 
     spec: ObjectSpec
+    digest: str
     mesh: trimesh.Trimesh
     hull_vertices: NDArray[np.float64]
     hull_faces: NDArray[np.int64]
@@ -248,10 +250,6 @@ class ObjectGeometry:
     def mesh_path(self) -> Path:
         return self.spec.mesh
 
-    @property
-    def digest(self) -> str:
-        """:func:`~skillplan.skills.objects.mesh_identity` of the mesh file's content."""
-        return _file_identity(self.spec.mesh)
 
     def identity(self) -> dict[str, object]:
         """The object's name, mesh identity and physical properties (manifests and cards)."""
@@ -296,14 +294,10 @@ def shipped_name(recorded: dict[str, object]) -> str | None:
 
 
 @functools.lru_cache(maxsize=16)
-def _file_identity(path: Path) -> str:
-    return mesh_identity(load_mesh(path, watertight=False))
-
-
-@functools.lru_cache(maxsize=16)
 def _geometry(spec: ObjectSpec) -> ObjectGeometry:
     try:
-        mesh = object_mesh(spec)
+        raw = load_mesh(spec.mesh, watertight=False)
+        mesh = object_mesh(spec, raw)
         com = np.asarray(mesh.center_mass if spec.com is None else spec.com, dtype=np.float64)
         poses = stable_poses(mesh, com, spec.pose_threshold, spec.poses)
     except ValueError as err:
@@ -313,6 +307,7 @@ def _geometry(spec: ObjectSpec) -> ObjectGeometry:
     inertia = np.diag(mesh.moment_inertia) * (mass / mesh.mass)
     return ObjectGeometry(
         spec=spec,
+        digest=mesh_identity(raw),
         mesh=mesh,
         hull_vertices=np.asarray(hull.vertices, dtype=np.float64),
         hull_faces=np.asarray(hull.faces, dtype=np.int64),

@@ -48,6 +48,7 @@ __all__ = [
     "load_mesh",
     "load_object",
     "mesh_identity",
+    "names_shipped_object",
     "object_mesh",
     "shipped_object",
     "write_exact_obj",
@@ -180,6 +181,12 @@ def _object_from_toml(path: Path) -> ObjectSpec:
         raise ValueError(f"object {path}: {err}") from err
 
 
+def names_shipped_object(text: str) -> bool:
+    """Whether ``text`` names a shipped object rather than a file: no ``/``, no mesh or
+    TOML suffix (the rule of ``--object`` and of a scene's ``mesh``)."""
+    return "/" not in text and Path(text).suffix.lower() not in (*MESH_SUFFIXES, ".toml")
+
+
 def load_object(source: str | Path) -> ObjectSpec:
     """An object from a mesh file, an object TOML or a shipped object's name.
 
@@ -187,11 +194,10 @@ def load_object(source: str | Path) -> ObjectSpec:
         ValueError: one line naming the file: a missing file, an unknown name or
             suffix, TOML errors, wrong types or values.
     """
-    text = str(source)
-    suffix = Path(text).suffix.lower()
-    if suffix not in (*MESH_SUFFIXES, ".toml") and "/" not in text:
-        return load_object(shipped_object(text))
+    if names_shipped_object(str(source)):
+        return load_object(shipped_object(str(source)))
     path = Path(source)
+    suffix = path.suffix.lower()
     if path.is_dir():
         raise ValueError(f"object {path} is a directory, not a mesh or object TOML file")
     if not path.is_file():
@@ -228,8 +234,9 @@ def load_mesh(path: str | Path, *, watertight: bool = True) -> trimesh.Trimesh:
     return mesh
 
 
-def object_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
-    """The object's mesh in metres (``spec.scale`` applied), watertight.
+def object_mesh(spec: ObjectSpec, mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The object's mesh in metres (``spec.scale`` applied to ``mesh``, its file's mesh as
+    :func:`load_mesh` reads it), watertight.
 
     A mesh that is not watertight is replaced by its convex hull, with a warning:
     the simulator collides the object as its convex hull anyway, and the hull gives
@@ -237,10 +244,8 @@ def object_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
     shape: give ``com`` in an object TOML where that matters).
 
     Raises:
-        ValueError: an unreadable or empty file, or a size that suggests another
-            unit than metres.
+        ValueError: a size that suggests another unit than metres, or no volume.
     """
-    mesh = load_mesh(spec.mesh, watertight=False)
     if spec.scale != 1.0:
         mesh = trimesh.Trimesh(mesh.vertices * spec.scale, mesh.faces, process=False)
     extent = float(mesh.extents.max())
