@@ -9,6 +9,7 @@ condition"). All costs are penetration depths in metres, zero when clear.
 
 from __future__ import annotations
 
+import roma
 import torch
 from torch import Tensor
 
@@ -16,8 +17,8 @@ __all__ = [
     "box_penetration",
     "box_signed_distance",
     "near_boxes",
-    "object_penetration",
     "path_penetration",
+    "pose_penetration",
 ]
 
 
@@ -81,21 +82,33 @@ def box_penetration(points: Tensor, centers: Tensor, half_extents: Tensor) -> Te
     return (half_extents - (points.unsqueeze(-2) - centers).abs()).amin(-1).clamp_min(0)
 
 
-def object_penetration(vertices: Tensor, centers: Tensor, half_extents: Tensor) -> Tensor:
-    """Deepest penetration ``[...]`` of an object's hull vertices ``[..., V, 3]`` into the scene.
+def pose_penetration(
+    hull: Tensor, center: Tensor, poses: Tensor, centers: Tensor, half_extents: Tensor
+) -> Tensor:
+    """Deepest penetration ``[...]`` of an object's hull ``[V, 3]`` at poses ``[..., 7]``
+    into the scene: the boxes ``[B, 3]`` and the counter (vertices below ``z = 0``).
 
-    Counts the boxes ``[B, 3]`` and the counter (vertices below ``z = 0``). A vertex
-    test misses edge-on-edge overlaps of a few millimetres; that is enough to keep
-    predicted poses out of the boards. Only objects whose bounding box overlaps a
-    box are tested vertex by vertex (:func:`near_boxes`): a vertex outside every
-    box penetrates none, so the result is the full computation's.
+    A vertex test misses edge-on-edge overlaps of a few millimetres; that is enough
+    to keep predicted poses out of the boards. The counter needs only the vertices'
+    heights. The boxes are first tested against the bounding cube of the sphere
+    about ``center`` (object frame, ``[3]``) that holds the hull: an object whose
+    cube overlaps no box penetrates none. Only the (pose, box) pairs whose cubes
+    overlap place the hull and measure its vertices in that box, so the result is
+    the full vertex-by-box computation's (tested) at a fraction of its cost.
     """
-    depth = -vertices[..., 2].amin(-1)  # the counter
+    rot = roma.unitquat_to_rotmat(poses[..., 3:])  # [..., 3, 3]
+    turned = rot @ hull.T  # [..., 3, V]: R v (one matrix product for all poses)
+    depth = -(poses[..., 2] + turned[..., 2, :].amin(-1))
     if centers.shape[0] == 0:
         return depth.clamp_min(0)
-    near = near_boxes(vertices.amin(-2), vertices.amax(-2), centers, half_extents)
-    depth = depth.clone()
-    if bool(near.any()):
-        boxes = box_penetration(vertices[near], centers, half_extents).amax(-1).amax(-1)
-        depth[near] = torch.maximum(depth[near], boxes)
+    radius = (hull - center).norm(dim=-1).amax()
+    mid = poses[..., :3] + (rot @ center.unsqueeze(-1)).squeeze(-1)  # [..., 3]
+    lower, upper = mid.unsqueeze(-2) - radius, mid.unsqueeze(-2) + radius  # [..., 1, 3]
+    pairs = ((lower < centers + half_extents) & (upper > centers - half_extents)).all(-1)
+    index, box = pairs.reshape(-1, centers.shape[0]).nonzero(as_tuple=True)  # [n], [n]
+    if index.numel() > 0:
+        verts = poses.reshape(-1, 7)[index, :3, None] + turned.reshape(-1, 3, hull.shape[0])[index]
+        gap = half_extents[box, :, None] - (verts - centers[box, :, None]).abs()  # [n, 3, V]
+        inside = gap.amin(-2).amax(-1)
+        depth = depth.reshape(-1).scatter_reduce(0, index, inside, "amax").reshape(depth.shape)
     return depth.clamp_min(0)

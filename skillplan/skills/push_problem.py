@@ -25,7 +25,7 @@ import torch
 from torch import Tensor
 
 from skillplan.dynamics import Dynamics
-from skillplan.skills.costs import object_penetration, path_penetration
+from skillplan.skills.costs import path_penetration, pose_penetration
 from skillplan.skills.pushes import PushGeometry
 
 __all__ = ["PushCosts", "PushDynamics", "initial_particles", "perturb_poses"]
@@ -191,5 +191,8 @@ class PushCosts:
         return torch.stack([self._object_cost(x[..., t, :, :]) for t in range(x.shape[-3])], -2)
 
     def _object_cost(self, x: Tensor) -> Tensor:
-        hull = self.dynamics.pushes.world_hull(x[..., :7])
-        return self.weights.object * object_penetration(hull, self.centers, self.half_extents)
+        pushes = self.dynamics.pushes
+        depth = pose_penetration(
+            pushes.hull, pushes.com, x[..., :7], self.centers, self.half_extents
+        )
+        return self.weights.object * depth

@@ -72,6 +72,7 @@ class PushGeometry:
         self.dtype = dtype
         self.hull = torch.as_tensor(geometry.hull_vertices, dtype=dtype)  # [V, 3]
         self.com = torch.as_tensor(geometry.center_mass, dtype=dtype)  # [3]
+        self._hull_about_com = (self.hull - self.com).T.contiguous()  # [3, V]
         planes = torch.as_tensor(hull_planes(geometry), dtype=dtype)
         self.normals, self.offsets = planes[:, :3], planes[:, 3]  # [F, 3], [F]
         # principal axes of the hull (columns; for the bottle its frame's y, and x and z
@@ -102,13 +103,15 @@ class PushGeometry:
         yaw, h, offset, clearance, travel = theta.unbind(-1)
         rot = roma.unitquat_to_rotmat(anchor[..., 3:])
         center = anchor[..., :3] + rot @ self.com
-        rel = (self.hull - self.com) @ rot.transpose(-1, -2)  # [..., V, 3] about the COM
-        zero = torch.zeros_like(yaw)
-        u = torch.stack([torch.cos(yaw), torch.sin(yaw), zero], -1)
-        n = torch.stack([-torch.sin(yaw), torch.cos(yaw), zero], -1)
-        back = (-(rel @ u.unsqueeze(-1)).squeeze(-1)).amax(-1)
-        half_width = (rel @ n.unsqueeze(-1)).squeeze(-1).abs().amax(-1) + r
-        top = (center[..., 2:3] + rel[..., 2]).amax(-1)
+        cos, sin, zero = torch.cos(yaw), torch.sin(yaw), torch.zeros_like(yaw)
+        u = torch.stack([cos, sin, zero], -1)
+        n = torch.stack([-sin, cos, zero], -1)
+        up = torch.stack([zero, zero, torch.ones_like(yaw)], -1)
+        # the hull about the COM along u, n and up, [..., 3, V]: [u n up]^T R (v - com)
+        along = (torch.stack([u, n, up], -2) @ rot) @ self._hull_about_com
+        back = (-along[..., 0, :]).amax(-1)
+        half_width = along[..., 1, :].abs().amax(-1) + r
+        top = center[..., 2] + along[..., 2, :].amax(-1)
         lo = r + s.height_margin
         height = lo + (torch.clamp(s.height_overshoot * top, min=lo) - lo) * h
         start = (

@@ -11,8 +11,8 @@ from skillplan.skills._poses import ee_quaternion, to_object_frame
 from skillplan.skills.costs import (
     box_penetration,
     box_signed_distance,
-    object_penetration,
     path_penetration,
+    pose_penetration,
 )
 from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.pushes import PushGeometry
@@ -140,11 +140,14 @@ def test_path_and_object_penetration():
     assert got[0] == 0.0  # stops 5 cm before the wall
     assert got[1] == pytest.approx(0.11)  # ends at the wall's centre plane: 0.1 + radius
     assert got[2] == pytest.approx(0.005)  # grazes the counter by 5 mm
-    verts = torch.tensor(
-        [[[0.0, 0.0, 0.1], [0.95, 0.0, 0.2]], [[0.0, 0.0, -0.002], [0.5, 0, 0]]],
+    # a two-vertex "hull", placed without a turn and turned a half turn about z
+    hull = torch.tensor([[0.0, 0.0, 0.1], [0.95, 0.0, 0.2]], dtype=torch.float64)
+    poses = torch.tensor(
+        [[0.0, 0.0, 0.0, 0, 0, 0, 1], [-0.45, 0.0, -0.102, 0, 0, 0, 1], [1.9, 0.0, 0.0, 0, 0, 1, 0]],
         dtype=torch.float64,
     )
-    np.testing.assert_allclose(object_penetration(verts, centers, halves).numpy(), [0.05, 0.002])
+    got = pose_penetration(hull, hull.mean(0), poses, centers, halves)
+    np.testing.assert_allclose(got.numpy(), [0.05, 0.002, 0.05], atol=1e-12)
 
 
 def brute_path(start, end, radius, centers, halves, points=16):
@@ -176,11 +179,14 @@ def test_pre_checked_penetration_equals_the_full_computation(geometry, pushes):
     quat = torch.nn.functional.normalize(
         torch.randn(n, 4, generator=gen, dtype=torch.float64), dim=-1
     )
-    verts = pushes.world_hull(torch.cat([origin, quat], -1))  # [n, V, 3]
-    verts[0] = verts[0] - verts[0].amin(0) + (centers[0] + halves[0])  # touches a corner
-    full, fast = brute_object(verts, centers, halves), object_penetration(verts, centers, halves)
+    poses = torch.cat([origin, quat], -1)
+    verts = pushes.world_hull(poses)  # [n, V, 3]
+    poses[0, :3] += (centers[0] + halves[0]) - verts[0].amin(0)  # touches a corner
+    verts = pushes.world_hull(poses)
+    full = brute_object(verts, centers, halves)
+    fast = pose_penetration(pushes.hull, pushes.com, poses, centers, halves)
     assert 0 < int((full > 0).sum()) < n  # both kinds of case occur
-    torch.testing.assert_close(fast, full, rtol=0, atol=0)
+    torch.testing.assert_close(fast, full, rtol=0, atol=1e-15)  # a vertex's last bit
     start = lo + (hi - lo) * torch.rand(n, 3, generator=gen, dtype=torch.float64)
     end = start + 0.3 * torch.randn(n, 3, generator=gen, dtype=torch.float64)
     full = brute_path(start, end, 0.01, centers, halves)
