@@ -13,7 +13,7 @@ distance outside (exact wherever the nearest hull point lies on a face, off by
 at most a factor ``cos(theta / 2)`` at an edge of dihedral angle ``theta``).
 Along a segment ``x(t) = a + t (b - a)``, ``f`` is the maximum of affine
 functions of ``t``, hence convex, and its minimum over ``t in [0, 1]`` is found
-by bisection (:func:`segment_clearance`). With the planes shifted out by the pusher radius
+by cutting planes (:func:`segment_clearance`). With the planes shifted out by the pusher radius
 (:func:`hull_planes`), the clearance is negative where the swept pusher
 overlaps the hull and positive where it passes clear.
 """
@@ -49,19 +49,22 @@ def hull_planes(geometry: ObjectGeometry, inflate: float = 0.0) -> NDArray[np.fl
     return planes
 
 
-def segment_clearance(planes: Tensor, start: Tensor, end: Tensor, iterations: int = 12) -> Tensor:
+def segment_clearance(planes: Tensor, start: Tensor, end: Tensor) -> Tensor:
     """``min_{t in [0, 1]} max_i (n_i . x(t) - d_i)`` for segments ``start -> end``.
 
-    Bisection on the sign of the slope of the active plane term brackets the
-    minimiser in ``2^-iterations`` of the segment; the minimum is then the
-    crossing of the bracket ends' active terms (exact when one breakpoint of
-    ``f`` lies in the bracket, which at 12 steps is 0.1 mm of a 0.4 m push; in
-    any case within ``length * 2^-iterations`` of the truth).
+    ``f(t) = max_i (alpha_i + beta_i t)`` is convex and piecewise linear. The search
+    keeps a bracket ``[lo, hi]`` around the minimiser with the active line at each
+    end (the left one falling, the right one rising) and evaluates ``f`` where those
+    two lines cross: if ``f`` is no higher there, that is the minimum (the two
+    lines bound ``f`` from below on the bracket); otherwise the line active there
+    replaces the end on its side. Every step adds a line of ``f``'s upper envelope
+    to the bracket, so the search ends after at most ``F`` steps, and in practice
+    after a few; the result is the exact minimum up to rounding (Kelley's cutting
+    planes in one dimension).
 
     Args:
         planes: ``[F, 4]`` hull planes (:func:`hull_planes`), object frame.
         start, end: ``[..., 3]`` segment end points in the same frame.
-        iterations: bisection steps.
 
     Returns:
         ``[...]`` clearance (m): negative where the segment enters the (inflated) hull.
@@ -72,20 +75,31 @@ def segment_clearance(planes: Tensor, start: Tensor, end: Tensor, iterations: in
     alpha = start @ planes[:, :3].T - planes[:, 3]  # [..., F]: term i of f at t = 0
     beta = (end - start) @ planes[:, :3].T  # [..., F]: its slope in t
 
-    def active(t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """f(t) and the intercept and slope of the term attaining it."""
-        value, i = torch.addcmul(alpha, t.unsqueeze(-1), beta).max(-1)
-        i = i.unsqueeze(-1)
-        return value, alpha.gather(-1, i).squeeze(-1), beta.gather(-1, i).squeeze(-1)
+    def active(t: Tensor, a: Tensor, b: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """f(t) and the intercept and slope of a term attaining it, rows ``a, b [n, F]``."""
+        value, i = torch.addcmul(a, t.unsqueeze(-1), b).max(-1, keepdim=True)
+        return value.squeeze(-1), a.gather(-1, i).squeeze(-1), b.gather(-1, i).squeeze(-1)
 
-    lo = torch.zeros(alpha.shape[:-1], dtype=alpha.dtype, device=alpha.device)
-    hi = torch.ones_like(lo)
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        right = active(mid)[2] < 0  # f decreases at mid: the minimum lies to the right
-        lo, hi = torch.where(right, mid, lo), torch.where(right, hi, mid)
-    f_lo, a_lo, b_lo = active(lo)
-    f_hi, a_hi, b_hi = active(hi)
-    crossing = (a_lo - a_hi) / (b_hi - b_lo).clamp_min(torch.finfo(alpha.dtype).tiny)
-    f_x = active(torch.minimum(torch.maximum(crossing, lo), hi))[0]
-    return torch.minimum(torch.minimum(f_lo, f_hi), f_x)
+    shape = alpha.shape[:-1]
+    alpha, beta = alpha.reshape(-1, alpha.shape[-1]), beta.reshape(-1, beta.shape[-1])
+    f_lo, a_lo, b_lo = active(alpha.new_zeros(len(alpha)), alpha, beta)
+    _, a_hi, b_hi = active(alpha.new_ones(len(alpha)), alpha, beta)
+    result = torch.where(b_hi <= 0, a_hi + b_hi, f_lo)  # f(1) if f falls throughout
+    rows = ((b_lo < 0) & (b_hi > 0)).nonzero().squeeze(-1)  # the minimum lies inside
+    a_lo, b_lo, a_hi, b_hi = a_lo[rows], b_lo[rows], a_hi[rows], b_hi[rows]
+    alpha, beta = alpha[rows], beta[rows]
+    tol = 8 * torch.finfo(alpha.dtype).eps * (alpha.abs() + beta.abs()).amax(-1)
+    for _ in range(alpha.shape[-1] + 1):
+        if len(rows) == 0:
+            break
+        t = ((a_lo - a_hi) / (b_hi - b_lo).clamp_min(torch.finfo(alpha.dtype).tiny)).clamp(0, 1)
+        f_t, a_t, b_t = active(t, alpha, beta)
+        done = f_t <= a_lo + b_lo * t + tol
+        result[rows[done]] = f_t[done]
+        rising = b_t > 0
+        a_hi, b_hi = torch.where(rising, a_t, a_hi), torch.where(rising, b_t, b_hi)
+        a_lo, b_lo = torch.where(rising, a_lo, a_t), torch.where(rising, b_lo, b_t)
+        keep = ~done
+        rows, alpha, beta, tol = rows[keep], alpha[keep], beta[keep], tol[keep]
+        a_lo, b_lo, a_hi, b_hi = a_lo[keep], b_lo[keep], a_hi[keep], b_hi[keep]
+    return result.reshape(shape)

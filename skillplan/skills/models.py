@@ -120,7 +120,14 @@ class MixtureDensityNetwork(SkillEffectModel):
         """Mixture parameters for initial poses ``[N, 7]`` and pushes ``[N, 14]``."""
         body, s = self._body(initial, push)
         out = body[..., :-1].unflatten(-1, (self.spec.components, -1))
-        logits, loc, r6, diag, off = out.split([1, 3, 6, 6, 15], dim=-1)
+        loc, rot, scale_tril = self._components(out[..., 1:], s)
+        return MixtureOutput(out[..., 0], loc, rot, scale_tril, move_logit=body[..., -1])
+
+    def _components(self, out: Tensor, s: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Means and Cholesky factors of components from their outputs ``[N, k, 30]``
+        (translation, 6D rotation, diagonal, off-diagonal), mirrored back where the
+        input was (signs ``s [N, 3]``): ``loc [N, k, 3]``, ``rot``, ``scale_tril``."""
+        loc, r6, diag, off = out.split([3, 6, 6, 15], dim=-1)
         identity = torch.tensor(IDENTITY_6D, dtype=out.dtype, device=out.device)
         scale = torch.cat([self.delta_scale, torch.ones_like(self.delta_scale)])  # [6]
         floor = torch.tensor(
@@ -133,12 +140,10 @@ class MixtureDensityNetwork(SkillEffectModel):
         tril = tril + torch.diag_embed(F.softplus(diag) + floor / scale)
         t = torch.cat([s, s[..., 1:2] * s], -1).unsqueeze(-2)  # [N, 1, 6]: [s, det(S) s]
         s = s.unsqueeze(-2)  # [N, 1, 3]
-        return MixtureOutput(  # mirrored back where the input was mirrored
-            logits=logits.squeeze(-1),
-            loc=s * loc * self.delta_scale,
-            rot=s.unsqueeze(-1) * se3.from_6d(r6 + identity) * s.unsqueeze(-2),
-            scale_tril=t.unsqueeze(-1) * (scale.unsqueeze(-1) * tril) * t.unsqueeze(-2),
-            move_logit=body[..., -1],
+        return (
+            s * loc * self.delta_scale,
+            s.unsqueeze(-1) * se3.from_6d(r6 + identity) * s.unsqueeze(-2),
+            t.unsqueeze(-1) * (scale.unsqueeze(-1) * tril) * t.unsqueeze(-2),
         )
 
     @torch.no_grad()
@@ -224,21 +229,18 @@ class MixtureDensityNetwork(SkillEffectModel):
         component by its weight, then ``(dp, dR)`` from its tangent Gaussian,
         composed with the initial pose; if not, the initial pose itself.
         """
-        mix = self.mixture(initial, push)
-        batch = mix.logits.shape[:-1]
-        k = torch.multinomial(mix.weights.reshape(-1, mix.logits.shape[-1]), 1, generator=generator)
-        k = k.reshape(*batch)
-
-        def pick(t: Tensor, event: int) -> Tensor:
-            idx = k.reshape(*batch, 1, *([1] * event)).expand(*batch, 1, *t.shape[len(batch) + 1 :])
-            return t.gather(len(batch), idx).squeeze(len(batch))
-
-        dp, dr = se3.sample_tangent_gaussian(
-            pick(mix.loc, 1), pick(mix.rot, 2), pick(mix.scale_tril, 2), generator
-        )
+        x, u, batch = flatten_batch(initial, push)
+        body, s = self._body(x, u)
+        out = body[..., :-1].unflatten(-1, (self.spec.components, -1))  # [N, K, 31]
+        k = torch.multinomial(out[..., 0].softmax(-1), 1, generator=generator)  # [N, 1]
+        picked = out.gather(1, k.unsqueeze(-1).expand(-1, 1, out.shape[-1]))  # [N, 1, 31]
+        loc, rot, scale_tril = (p.squeeze(1) for p in self._components(picked[..., 1:], s))
+        dp, dr = se3.sample_tangent_gaussian(loc, rot, scale_tril, generator)
+        dp, dr = dp.reshape(*batch, 3), dr.reshape(*batch, 3, 3)
+        move_logit = body[..., -1].reshape(batch)
         init = initial.to(dp.dtype).expand(*batch, 7)
         moves = torch.rand(batch, generator=generator, dtype=dp.dtype, device=dp.device)
-        moves = moves < mix.move_logit.sigmoid()
+        moves = moves < move_logit.sigmoid()
         final = torch.where(moves.unsqueeze(-1), se3.apply_delta(init, dp, dr), init)
         return final.to(initial.dtype)
 

@@ -62,10 +62,7 @@ def test_segment_clearance_is_the_exact_minimum():
     b = np.concatenate([b, rng.normal(0.0, 0.1, (200, 3)) + lift])
     planes = hull_planes(GEOMETRY, 0.01)
     got = segment_clearance(torch.from_numpy(planes), torch.from_numpy(a), torch.from_numpy(b))
-    expected = exact_clearance(planes, a, b)
-    length = np.linalg.norm(b - a, axis=1)
-    assert np.all(np.abs(got.numpy() - expected) <= length * 2.0**-12 + 1e-12)
-    assert np.mean(np.abs(got.numpy() - expected) < 1e-12) > 0.95  # exact but for a few
+    np.testing.assert_allclose(got.numpy(), exact_clearance(planes, a, b), rtol=0, atol=1e-12)
     # a point on the hull's bottom face, inside by 1 mm: clearance -1 mm (the bottom plane)
     inside = torch.tensor([[0.0, 0.0, 0.001]], dtype=torch.float64)
     c = segment_clearance(torch.from_numpy(hull_planes(GEOMETRY)), inside, inside)

@@ -143,7 +143,11 @@ def test_path_and_object_penetration():
     # a two-vertex "hull", placed without a turn and turned a half turn about z
     hull = torch.tensor([[0.0, 0.0, 0.1], [0.95, 0.0, 0.2]], dtype=torch.float64)
     poses = torch.tensor(
-        [[0.0, 0.0, 0.0, 0, 0, 0, 1], [-0.45, 0.0, -0.102, 0, 0, 0, 1], [1.9, 0.0, 0.0, 0, 0, 1, 0]],
+        [
+            [0.0, 0.0, 0.0, 0, 0, 0, 1],
+            [-0.45, 0.0, -0.102, 0, 0, 0, 1],
+            [1.9, 0.0, 0.0, 0, 0, 1, 0],
+        ],
         dtype=torch.float64,
     )
     got = pose_penetration(hull, hull.mean(0), poses, centers, halves)
