@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 
@@ -73,18 +74,39 @@ def plan(
 @bench_app.command("solve")
 def solve(
     scene: Annotated[str, typer.Option(help="Scene name or TOML file.")] = "cabinet-tall",
-    quick: Annotated[bool, reduced_option("Small sizes, no full solve (a smoke test)")] = False,
+    quick: Annotated[
+        bool, reduced_option("Small sizes, no full solve; with --against, reduced solves")
+    ] = False,
+    against: Annotated[
+        Path | None,
+        typer.Option(
+            help="Another checkout's root: time full default solves of both trees, alternating."
+        ),
+    ] = None,
+    repeats: Annotated[int, typer.Option(min=1, help="Solves per side with --against.")] = 2,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
     """Skill planner: time per CEM iteration vs particles and plan length, and per full solve.
 
+    With --against, full default solves of this tree and of another checkout (for
+    example the code before a change: git worktree add /tmp/before HEAD~3), each in
+    a fresh process, alternating, medians of their plan times.
+
     Example: skillplan bench solve --json bench-solve.json
+
+    Example: skillplan bench solve --scene cabinet-dense --against /tmp/before
     """
-    from skillplan.skills.solve_bench import bench_solve
+    from skillplan.skills.solve_bench import bench_solve, bench_solve_against
 
     check_outputs({"--json": json_path})
     seed_everything(seed)
+    if against is not None:
+        report = bench_solve_against(
+            against, [scene], [seed], repeats, quick, phase=lambda s: typer.echo(s, err=True)
+        )
+        emit(report, json_path, [_against_line(row) for row in report["rows"]])
+        return
     if quick:
         report = bench_solve(
             scene,
@@ -98,3 +120,16 @@ def solve(
     else:
         report = bench_solve(scene, seed=seed)
     emit(report, json_path, summaries.timings(report))
+
+
+def _against_line(row: dict[str, Any]) -> str:
+    """``scene seed K: plan X s against Y s (ratio), steps and predicted success of each``."""
+    t, last = row["plan_time_s"], {side: runs[-1] for side, runs in row["runs"].items()}
+    plans = ", ".join(
+        f"{side} {r['num_steps']} push(es), predicted {r['predicted_success']:.2f}"
+        for side, r in last.items()
+    )
+    return (
+        f"{row['scene']} seed {row['seed']}: plan {t['this']:.1f} s against {t['against']:.1f} s"
+        f" ({row['ratio']:.2f}x); {plans}"
+    )

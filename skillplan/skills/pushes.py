@@ -106,9 +106,12 @@ class PushGeometry:
         cos, sin, zero = torch.cos(yaw), torch.sin(yaw), torch.zeros_like(yaw)
         u = torch.stack([cos, sin, zero], -1)
         n = torch.stack([-sin, cos, zero], -1)
-        up = torch.stack([zero, zero, torch.ones_like(yaw)], -1)
-        # the hull about the COM along u, n and up, [..., 3, V]: [u n up]^T R (v - com)
-        along = (torch.stack([u, n, up], -2) @ rot) @ self._hull_about_com
+        # the hull about the COM along u, n and z, [..., 3, V]: [u n e_z]^T R (v - com)
+        rx, ry, rz = rot.unbind(-2)  # the rows of R
+        cy, sy = cos.unsqueeze(-1), sin.unsqueeze(-1)
+        along_u, along_n = cy * rx + sy * ry, cy * ry - sy * rx
+        rows = torch.stack([along_u, along_n, rz.expand_as(along_u)], -2)
+        along = rows @ self._hull_about_com
         back = (-along[..., 0, :]).amax(-1)
         half_width = along[..., 1, :].abs().amax(-1) + r
         top = center[..., 2] + along[..., 2, :].amax(-1)

@@ -7,17 +7,26 @@ collision scores. Times are medians of repeats on this machine, in one run.
 
 from __future__ import annotations
 
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import torch
 
-from skillplan.bench import median_times
+import skillplan
+from skillplan.bench import load_average, median_times
 from skillplan.skills.planner import PlannerConfig
+from skillplan.skills.pushes import THETA_NAMES
 from skillplan.skills.solve import DEFAULT_MODEL, prepare
 
-__all__ = ["bench_solve"]
+__all__ = ["bench_solve", "bench_solve_against"]
 
 
 def bench_solve(
@@ -76,3 +85,80 @@ def bench_solve(
             }
     report["threads"] = torch.get_num_threads()
     return report
+
+
+def _source_root(path: str | Path) -> Path:
+    """The directory holding the ``skillplan`` package of a checkout (``ValueError`` if none)."""
+    root = Path(path).expanduser().resolve()
+    if not (root / "skillplan" / "__init__.py").is_file():
+        raise ValueError(f"--against {path}: no skillplan package there (give a checkout's root)")
+    return root
+
+
+def _timed_solve(root: Path, scene: str, seed: int, reduced: bool) -> dict[str, Any]:
+    """One ``skillplan solve`` (default or ``--reduced``) of the tree at ``root``, in a fresh
+    process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "solve.json"
+        env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1"}
+        command = [sys.executable, "-m", "skillplan.cli", "solve", "--scene", scene]
+        command += ["--seed", str(seed), "--no-progress", "--json", str(report)]
+        command += ["--reduced"] if reduced else []
+        done = subprocess.run(command, env=env, cwd=tmp, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"solve of {root} failed: {done.stderr.strip()[-500:]}")
+        out = json.loads(report.read_text())
+    return {
+        "plan_time_s": out["plan_time_s"],
+        "num_steps": out["num_steps"],
+        "predicted_success": out["predicted_success"],
+        "theta": [[round(step["params"][k], 6) for k in THETA_NAMES] for step in out["steps"]],
+    }
+
+
+def bench_solve_against(
+    against: str | Path,
+    scenes: Sequence[str] = ("cabinet-dense",),
+    seeds: Sequence[int] = (0,),
+    repeats: int = 2,
+    reduced: bool = False,
+    phase: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Full default solves of this tree and of the checkout at ``against``, alternating.
+
+    Each solve runs in a fresh process with one thread (the CLI's own ``solve``), so
+    both sides pay the same start-up and neither warms the other's caches; the
+    figure is ``plan_time_s``, the planner's own clock (``reduced``: the solves'
+    ``--reduced`` settings, a smoke test). Per scene and seed: each
+    side's median over ``repeats`` and the ratio, with each side's plan.
+    """
+    this = Path(skillplan.__file__).resolve().parents[1]
+    roots = {"this": this, "against": _source_root(against)}
+    load_before, rows = load_average(), []
+    for scene in scenes:
+        for seed in seeds:
+            runs: dict[str, list[dict[str, Any]]] = {side: [] for side in roots}
+            for r in range(repeats):
+                for side, root in roots.items():
+                    if phase is not None:
+                        phase(f"{scene} seed {seed}: {side} ({root}), repeat {r + 1}/{repeats}")
+                    runs[side].append(_timed_solve(root, scene, seed, reduced))
+            median = {s: statistics.median(x["plan_time_s"] for x in runs[s]) for s in roots}
+            rows.append(
+                {
+                    "scene": scene,
+                    "seed": seed,
+                    "plan_time_s": median,
+                    "ratio": median["against"] / median["this"],
+                    "runs": runs,
+                }
+            )
+    return {
+        "against": str(roots["against"]),
+        "this": str(roots["this"]),
+        "repeats": repeats,
+        "reduced": reduced,
+        "rows": rows,
+        "load_before": load_before,
+        "load_after": load_average(),
+    }

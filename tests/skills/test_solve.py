@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -148,3 +149,33 @@ def test_bench_solve_quick(tmp_path):
     rows = json.loads(out.read_text())["cem_iteration"]
     assert {(r["particles"], r["steps"]) for r in rows} == {(8, 1), (8, 2), (16, 1), (16, 2)}
     assert all(r["cem_iteration_s"] > 0 for r in rows)
+
+
+@pytest.mark.slow
+def test_bench_solve_against_another_checkout(tmp_path):
+    """This tree against itself, reduced: both sides solve the same plan (same seed)."""
+    root = Path(__file__).resolve().parents[2]
+    out = tmp_path / "bench.json"
+    args = ["bench", "solve", "--quick", "--against", str(root), "--repeats", "1"]
+    done = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", *args, "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["runs"]["this"][0]["theta"] == row["runs"]["against"][0]["theta"]
+    assert row["plan_time_s"]["this"] > 0 and row["ratio"] > 0
+    assert "cabinet-tall seed 0: plan" in done.stdout
+
+
+def test_bench_solve_against_a_directory_without_the_package(tmp_path):
+    bad = subprocess.run(
+        [sys.executable, "-m", "skillplan.cli", "bench", "solve", "--against", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "no skillplan package there" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
