@@ -49,3 +49,12 @@ def resolve_shipped(name_or_path: str | Path, directory: Path, what: str, option
         hint = f"; did you mean {option} {path.stem}?" if path.stem in known else ""
         raise ValueError(f"{what} file {path} does not exist{hint}")
     return path
+
+
+def source_root(path: str | Path) -> Path:
+    """The root of a checkout: the directory holding its ``skillplan`` package
+    (``ValueError`` if it holds none)."""
+    root = Path(path).expanduser().resolve()
+    if not (root / "skillplan" / "__init__.py").is_file():
+        raise ValueError(f"--against {path}: no skillplan package there (give a checkout's root)")
+    return root

@@ -97,9 +97,13 @@ def solve(
 
     Example: skillplan bench solve --scene cabinet-dense --against /tmp/before
     """
-    from skillplan.skills.solve_bench import bench_solve, bench_solve_against
+    from skillplan._paths import source_root
 
     check_outputs({"--json": json_path})
+    if against is not None:
+        source_root(against)  # before the heavy imports
+    from skillplan.skills.solve_bench import bench_solve, bench_solve_against
+
     seed_everything(seed)
     if against is not None:
         report = bench_solve_against(

@@ -21,6 +21,7 @@ from typing import Any
 import torch
 
 import skillplan
+from skillplan._paths import source_root
 from skillplan.bench import load_average, median_times
 from skillplan.skills.planner import PlannerConfig
 from skillplan.skills.pushes import THETA_NAMES
@@ -87,14 +88,6 @@ def bench_solve(
     return report
 
 
-def _source_root(path: str | Path) -> Path:
-    """The directory holding the ``skillplan`` package of a checkout (``ValueError`` if none)."""
-    root = Path(path).expanduser().resolve()
-    if not (root / "skillplan" / "__init__.py").is_file():
-        raise ValueError(f"--against {path}: no skillplan package there (give a checkout's root)")
-    return root
-
-
 def _timed_solve(root: Path, scene: str, seed: int, reduced: bool) -> dict[str, Any]:
     """One ``skillplan solve`` (default or ``--reduced``) of the tree at ``root``, in a fresh
     process."""
@@ -133,7 +126,7 @@ def bench_solve_against(
     side's median over ``repeats`` and the ratio, with each side's plan.
     """
     this = Path(skillplan.__file__).resolve().parents[1]
-    roots = {"this": this, "against": _source_root(against)}
+    roots = {"this": this, "against": source_root(against)}
     load_before, rows = load_average(), []
     for scene in scenes:
         for seed in seeds:
