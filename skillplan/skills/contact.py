@@ -75,31 +75,35 @@ def segment_clearance(planes: Tensor, start: Tensor, end: Tensor) -> Tensor:
     alpha = start @ planes[:, :3].T - planes[:, 3]  # [..., F]: term i of f at t = 0
     beta = (end - start) @ planes[:, :3].T  # [..., F]: its slope in t
 
-    def active(t: Tensor, a: Tensor, b: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """f(t) and the intercept and slope of a term attaining it, rows ``a, b [n, F]``."""
-        value, i = torch.addcmul(a, t.unsqueeze(-1), b).max(-1, keepdim=True)
+    def attaining(values: Tensor, a: Tensor, b: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """The largest of ``values [n, F]`` and the intercept and slope of its term."""
+        value, i = values.max(-1, keepdim=True)
         return value.squeeze(-1), a.gather(-1, i).squeeze(-1), b.gather(-1, i).squeeze(-1)
 
     shape = alpha.shape[:-1]
     alpha, beta = alpha.reshape(-1, alpha.shape[-1]), beta.reshape(-1, beta.shape[-1])
-    f_lo, a_lo, b_lo = active(alpha.new_zeros(len(alpha)), alpha, beta)
-    _, a_hi, b_hi = active(alpha.new_ones(len(alpha)), alpha, beta)
+    f_lo, a_lo, b_lo = attaining(alpha, alpha, beta)  # t = 0
+    _, a_hi, b_hi = attaining(alpha + beta, alpha, beta)  # t = 1
     result = torch.where(b_hi <= 0, a_hi + b_hi, f_lo)  # f(1) if f falls throughout
     rows = ((b_lo < 0) & (b_hi > 0)).nonzero().squeeze(-1)  # the minimum lies inside
     a_lo, b_lo, a_hi, b_hi = a_lo[rows], b_lo[rows], a_hi[rows], b_hi[rows]
     alpha, beta = alpha[rows], beta[rows]
     tol = 8 * torch.finfo(alpha.dtype).eps * (alpha.abs() + beta.abs()).amax(-1)
+    open_ = torch.ones_like(rows, dtype=torch.bool)  # rows of ``rows`` still searched
     for _ in range(alpha.shape[-1] + 1):
+        if 2 * int(open_.sum()) < len(rows):  # drop the finished rows once half are
+            keep, open_ = open_, open_[open_]
+            rows, alpha, beta, tol = rows[keep], alpha[keep], beta[keep], tol[keep]
+            a_lo, b_lo, a_hi, b_hi = a_lo[keep], b_lo[keep], a_hi[keep], b_hi[keep]
         if len(rows) == 0:
             break
         t = ((a_lo - a_hi) / (b_hi - b_lo).clamp_min(torch.finfo(alpha.dtype).tiny)).clamp(0, 1)
-        f_t, a_t, b_t = active(t, alpha, beta)
-        done = f_t <= a_lo + b_lo * t + tol
+        f_t, a_t, b_t = attaining(torch.addcmul(alpha, t.unsqueeze(-1), beta), alpha, beta)
+        done = open_ & (f_t <= a_lo + b_lo * t + tol)
         result[rows[done]] = f_t[done]
-        rising = b_t > 0
+        open_ = open_ & ~done
+        rising = open_ & (b_t > 0)
+        falling = open_ & ~(b_t > 0)
         a_hi, b_hi = torch.where(rising, a_t, a_hi), torch.where(rising, b_t, b_hi)
-        a_lo, b_lo = torch.where(rising, a_lo, a_t), torch.where(rising, b_lo, b_t)
-        keep = ~done
-        rows, alpha, beta, tol = rows[keep], alpha[keep], beta[keep], tol[keep]
-        a_lo, b_lo, a_hi, b_hi = a_lo[keep], b_lo[keep], a_hi[keep], b_hi[keep]
+        a_lo, b_lo = torch.where(falling, a_t, a_lo), torch.where(falling, b_t, b_lo)
     return result.reshape(shape)

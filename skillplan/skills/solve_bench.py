@@ -25,7 +25,7 @@ from skillplan._paths import source_root
 from skillplan.bench import load_average, median_times
 from skillplan.skills.planner import PlannerConfig
 from skillplan.skills.pushes import THETA_NAMES
-from skillplan.skills.solve import DEFAULT_MODEL, prepare
+from skillplan.skills.solve import Setup, prepare
 
 __all__ = ["bench_solve", "bench_solve_against"]
 
@@ -39,10 +39,12 @@ def bench_solve(
     full_solve: bool = True,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """Seconds per CEM iteration over ``particles x steps``, and per full default solve."""
-    setup = prepare(scene, DEFAULT_MODEL)
+    """Seconds per CEM iteration over ``particles x steps``, the model's rows per second
+    against its network's own, and the seconds of a full default solve."""
+    setup = prepare(scene)
     rows = []
     with torch.inference_mode():
+        model_rate = _model_throughput(setup, samples * 64, repeats, seed)
         for p in particles:
             for s in steps:
                 planner = setup.planner(
@@ -68,7 +70,12 @@ def bench_solve(
                         "model_rows_per_s": samples * p * s / sec,
                     }
                 )
-        report: dict[str, Any] = {"scene": scene, "seed": seed, "cem_iteration": rows}
+        report: dict[str, Any] = {
+            "scene": scene,
+            "seed": seed,
+            "cem_iteration": rows,
+            "model": model_rate,
+        }
         if full_solve:
             config = PlannerConfig()
             start = time.perf_counter()
@@ -86,6 +93,35 @@ def bench_solve(
             }
     report["threads"] = torch.get_num_threads()
     return report
+
+
+def _model_throughput(setup: Setup, rows: int, repeats: int, seed: int) -> dict[str, Any]:
+    """Rows per second of a push step on ``rows`` particles: the network alone (its
+    standardised features precomputed), the model's draw (features, network, mixture,
+    draw) and the planner's whole step (push layout too), interleaved; medians."""
+    planner = setup.planner(PlannerConfig())
+    gen = torch.Generator().manual_seed(seed)
+    low, high = planner.low, planner.high
+    theta = low + (high - low) * torch.rand(rows, 1, 5, generator=gen, dtype=low.dtype)
+    x = planner.particles(rows, gen).unsqueeze(1)  # [rows, 1, 14]: one particle per push
+    _, _, push = planner.dynamics.layout(x, theta)
+    model = planner.dynamics.model
+    initial, push = x[..., :7].reshape(rows, 7).float(), push.reshape(rows, 14).float()
+    features = (model.features(initial, push)[0] - model.input_mean) / model.input_std
+    times = median_times(
+        {
+            "network": lambda: model.net(features),
+            "model_sample": lambda: model.sample(initial, push, gen),
+            "planner_step": lambda: planner.dynamics.sample_step(x, theta, gen),
+        },
+        repeats,
+    )
+    rates = {f"{name}_rows_per_s": rows / sec for name, sec in times.items()}
+    return {
+        "rows": rows,
+        **rates,
+        "sample_over_network": times["model_sample"] / times["network"],
+    }
 
 
 def _timed_solve(root: Path, scene: str, seed: int, reduced: bool) -> dict[str, Any]:
