@@ -1,4 +1,4 @@
-"""Where the repository's data lives (scenes, meshes, the shipped model, training configs).
+"""Where the repository's data lives (scenes, objects, furniture, models, training configs).
 
 The package is installed from the repository (``pip install -e .``), so the data
 directory is found next to the package rather than copied into it.
@@ -8,13 +8,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["DATA_DIR", "MODELS_DIR", "OBJECTS_DIR", "SCENES_DIR", "TRAINING_DIR"]
+__all__ = [
+    "DATA_DIR",
+    "FURNITURE_DIR",
+    "MODELS_DIR",
+    "OBJECTS_DIR",
+    "SCENES_DIR",
+    "TRAINING_DIR",
+]
 
 REPO_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = REPO_DIR / "data"
 SCENES_DIR = DATA_DIR / "scenes"
 MODELS_DIR = DATA_DIR / "models"
 OBJECTS_DIR = DATA_DIR / "objects"
+FURNITURE_DIR = DATA_DIR / "furniture"
 TRAINING_DIR = REPO_DIR / "training"
 
 

@@ -1,4 +1,4 @@
-"""Axis-aligned world boxes and posed hull vertices (NumPy), for the cabinet scenes.
+"""Axis-aligned world boxes, static obstacles and posed hull vertices (NumPy), for the scenes.
 
 Quaternions are xyzw; poses ``[..., 7]`` are position + quaternion.
 """
@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from skillplan.skills.object_geometry import ObjectGeometry
 
-__all__ = ["Box", "hull_points", "quat_matrices"]
+__all__ = ["Box", "Obstacles", "hull_points", "quat_matrices"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +50,19 @@ class Box:
             extents=2 * self.half_extents,
             transform=trimesh.transformations.translation_matrix(self.center),
         )
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacles:
+    """Static world geometry for the simulator (:class:`~skillplan.skills.scene.PushScene`).
+
+    Attributes:
+        boxes: axis-aligned boxes ``(center [3], half_extents [3])``.
+        meshes: concave triangle meshes ``(vertices [V, 3], faces [F, 3])``.
+    """
+
+    boxes: tuple[tuple[NDArray[np.float64], NDArray[np.float64]], ...] = ()
+    meshes: tuple[tuple[NDArray[np.float64], NDArray[np.int64]], ...] = ()
 
 
 def quat_matrices(q: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,4 +1,9 @@
-"""Cabinet scenes for "object in cabinet" (Sec. 8.5, App. E.1): boards, compartments, TOML.
+"""Scene files, and the parametric cabinet (Sec. 8.5, App. E.1): boards, compartments, TOML.
+
+A scene's furniture is either this parametric cabinet (``[cabinet]``, the short way
+to write a box cabinet) or a mesh or URDF with its compartments given as boxes
+(``[furniture]``, :mod:`skillplan.skills.furniture_scene`); a scene has exactly one
+of the two tables. Every other table is the same for both (:mod:`skillplan.skills.scene_base`).
 
 The counter is the plane ``z = 0``. A cabinet stands on it beyond the bottle with
 its open front facing ``-x``: two side walls, a back wall, a top board and shelf
@@ -55,14 +60,14 @@ from typing import Any
 
 import numpy as np
 import trimesh
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from skillplan._paths import SCENES_DIR, resolve_shipped
 from skillplan._schema import Field, parse_table, read_toml
-from skillplan.skills.boxes import Box, hull_points, quat_matrices
+from skillplan.skills.boxes import Box, Obstacles, hull_points, quat_matrices
+from skillplan.skills.furniture_scene import FURNITURE_TABLE, furniture_scene
 from skillplan.skills.object_geometry import ObjectGeometry
-from skillplan.skills.objects import ObjectSpec, load_object, names_shipped_object
-from skillplan.skills.sampling import _place
+from skillplan.skills.scene_base import COMMON_SCHEMA, ROOM, SceneBase, common_fields
 
 __all__ = [
     "Box",
@@ -75,25 +80,17 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True, eq=False)
-class CabinetScene:
+@dataclass(frozen=True, eq=False, kw_only=True)
+class CabinetScene(SceneBase):
     """A counter, a cabinet with shelves, the object and its initial belief, the goal settings.
 
     Build one with :func:`load_scene`, which also checks it against the object.
-    Angles are stored in radians; see the module docstring for the meaning of each
-    field (``object_*`` = ``[object]``, ``goal_*`` = ``[goal]``, the rest ``[cabinet]``).
+    The cabinet's fields are the ``[cabinet]`` table (module docstring); the
+    object's and the goal's are those of :class:`~skillplan.skills.scene_base.SceneBase`.
     """
 
-    name: str
-    description: str
-    source: Path | None
-    object: ObjectSpec
-    object_resting: str | None
-    object_down: tuple[float, float, float] | None
-    object_position: NDArray[np.float64]
-    object_yaw: float
-    position_std: float
-    yaw_std: float
+    furniture_word = "cabinet"
+
     opening_x: float
     center_y: float
     width: float
@@ -101,45 +98,15 @@ class CabinetScene:
     height: float
     board: float
     shelves: tuple[float, ...]
-    goal_compartment: int
-    goal_samples: int
-    goal_position_std: NDArray[np.float64]
-    goal_yaw_std: float
-    goal_yaw: float
-    goal_seed: int
-    goal_min_samples: int = 50
-    goal_height_std: float = 1e-3
-    goal_tilt_std: float = float(np.deg2rad(1.0))
 
     def __post_init__(self) -> None:
         sizes = {"width": self.width, "depth": self.depth, "height": self.height}
-        sizes |= {"board": self.board, "object position_std": self.position_std}
-        sizes |= {"goal height_std": self.goal_height_std}
-        sizes |= {"goal tilt_std_deg": float(np.rad2deg(self.goal_tilt_std))}
+        sizes |= {"board": self.board}
         for key, value in sizes.items():
             if not value > 0:
                 raise ValueError(f"{key} must be positive, got {value}")
-        if self.yaw_std < 0:
-            raise ValueError(f"object yaw_std_deg must be >= 0, got {np.rad2deg(self.yaw_std)}")
-        if self.goal_position_std.shape != (2,) or not bool(np.all(self.goal_position_std > 0)):
-            raise ValueError(
-                f"goal position_std must be 2 positive values, got {self.goal_position_std}"
-            )
-        if not self.goal_yaw_std >= 0:
-            raise ValueError("goal yaw_std_deg must be >= 0")
-        if self.goal_samples <= 0 or self.goal_min_samples <= 0:
-            raise ValueError("goal samples and min_samples must be positive integers")
-        if self.object_position.shape != (2,) or not np.all(np.isfinite(self.object_position)):
-            raise ValueError("object position must be two finite numbers [x, y]")
-        if (self.object_resting is None) == (self.object_down is None):
-            raise ValueError("[object] needs one of resting (a pose name) or down = [x, y, z]")
         self._check_shelves()
-        n = len(self.shelves) + 1
-        if not 0 <= self.goal_compartment < n:
-            raise ValueError(
-                f"goal compartment {self.goal_compartment} is out of range: "
-                f"the cabinet has {n} compartments (0..{n - 1})"
-            )
+        super().__post_init__()
 
     def _check_shelves(self) -> None:
         b = self.board
@@ -211,28 +178,21 @@ class CabinetScene:
         (x0, y0, _), (x1, y1, _) = self.interior
         return Box.from_bounds(f"compartment{i}", [x0, y0, floors[i]], [x1, y1, ceilings[i]])
 
-    def resting_index(self, geometry: ObjectGeometry) -> int:
-        """Index of the initial resting pose: the named one, or the nearest to ``down``."""
-        if self.object_down is not None:
-            return geometry.nearest_pose(self.object_down)
-        assert self.object_resting is not None  # one of the two (__post_init__)
-        return geometry.pose_index(self.object_resting)
+    @property
+    def num_compartments(self) -> int:
+        return len(self.shelves) + 1
 
-    def initial_pose(self, geometry: ObjectGeometry) -> NDArray[np.float64]:
-        """World pose ``[7]`` of the object frame for the mean initial belief.
+    def boxes(self) -> list[Box]:
+        """The boards (:meth:`boards`): the planner's boxes are exactly the cabinet."""
+        return self.boards()
 
-        The resting quaternion composed with ``object_yaw`` about world ``z``, the
-        centre of mass above ``object_position``, resting on the counter.
-        """
-        index = self.resting_index(geometry)
-        return _place(geometry, index, self.object_position, self.object_yaw)
+    def collision_parts(self) -> list[tuple[str, trimesh.Trimesh]]:
+        """Every board as a box mesh (FCL tests convex meshes as solids)."""
+        return [(b.name, b.mesh()) for b in self.boards()]
 
-    def contains(
-        self, poses: ArrayLike, geometry: ObjectGeometry, index: int | None = None
-    ) -> NDArray[np.bool_]:
-        """Whether every hull vertex at each pose ``[N, 7]`` is inside the compartment, ``[N]``."""
-        inside = self.compartment(index).contains(hull_points(poses, geometry))
-        return np.asarray(inside.all(axis=-1), dtype=np.bool_)
+    def obstacles(self) -> Obstacles:
+        """The boards as PyBullet boxes."""
+        return Obstacles(boxes=tuple((b.center, b.half_extents) for b in self.boards()))
 
     def meshes(self) -> trimesh.Trimesh:
         """All boards as one mesh (world coordinates), for Rerun and figures."""
@@ -240,31 +200,18 @@ class CabinetScene:
         assert isinstance(mesh, trimesh.Trimesh)
         return mesh
 
+    def furniture_report(self) -> dict[str, Any]:
+        return {"kind": "cabinet", "boxes": len(self.boards())}
+
     def check_object(self, geometry: ObjectGeometry) -> None:
         """Raise ``ValueError`` if the object cannot start where it does or never fits.
 
-        The object must fit the goal compartment in at least one resting pose (its
-        height below the compartment's, its footprint inside the floor at some yaw,
-        tried every 5 degrees), and its initial hull (its bounding box) must stay
-        clear of the cabinet's bounding box, in front of its open front.
+        The object must fit the goal compartment in at least one resting pose
+        (:meth:`~skillplan.skills.scene_base.SceneBase.check_fit`), and its initial
+        hull (its bounding box) must stay clear of the cabinet's bounding box, in
+        front of its open front.
         """
-        room = self.compartment()
-        size = 2 * room.half_extents  # x (depth), y (width), z (height)
-        yaws = np.deg2rad(np.arange(0.0, 180.0, 5.0))
-        turn = np.stack([np.cos(yaws), -np.sin(yaws), np.sin(yaws), np.cos(yaws)], -1)
-        fits = False
-        for p in geometry.poses:
-            pts = hull_points(np.r_[0.0, 0.0, p.height, p.quaternion], geometry)
-            planar = pts[:, :2] @ turn.reshape(-1, 2, 2).transpose(0, 2, 1)  # [Y, V, 2]
-            extent = planar.max(axis=1) - planar.min(axis=1)  # [Y, 2]
-            floor = bool(((extent[:, 0] < size[0]) & (extent[:, 1] < size[1])).any())
-            fits |= floor and float(pts[:, 2].max()) < size[2]
-        if not fits:
-            raise ValueError(
-                f"object {geometry.name} fits goal compartment {self.goal_compartment} "
-                f"({size[0]:g} x {size[1]:g} x {size[2]:g} m, depth x width x height) in no "
-                "resting pose"
-            )
+        self.check_fit(geometry)
         pts = hull_points(self.initial_pose(geometry), geometry)  # [V, 3]
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         cab = self.outer
@@ -284,56 +231,28 @@ class CabinetScene:
 
 # -- TOML -------------------------------------------------------------------------------
 
-ROOM = 10.0
-"""Largest plausible coordinate or size (m): a counter-top scene within reach of one
-robot arm; anything larger is a typo (a cabinet 1e6 m deep, an object at x = 1e9)."""
-
-MAX_GOAL_SAMPLES = 100_000
-"""Goal samples per stable pose: each is tested for containment with all of its hull
-vertices (``[samples, V, 3]`` float64 per pose) and fitted; the shipped scenes use 3000."""
-
 _LENGTH = Field(float, high=ROOM)  # positivity: CabinetScene
 _COORD = Field(float, low=-ROOM, high=ROOM)
-_SCHEMA: dict[str, dict[str, Field]] = {
-    "": {"name": Field(str), "description": Field(str)},
-    "object": {
-        "mesh": Field(str, required=False),
-        "resting": Field(str, required=False),
-        "down": Field(list, required=False, low=-1e6, high=1e6, length=3),
-        "position": Field(list, low=-ROOM, high=ROOM, length=2),
-        "yaw_deg": Field(float, low=-360.0, high=360.0),
-        "position_std": Field(float, high=1.0),
-        "yaw_std_deg": Field(float, high=180.0),
-    },
-    "cabinet": {
-        "opening_x": _COORD,
-        "center_y": _COORD,
-        "width": _LENGTH,
-        "depth": _LENGTH,
-        "height": _LENGTH,
-        "board": Field(float, high=0.5),
-        "shelves": Field(list, low=-ROOM, high=ROOM),
-    },
-    "goal": {
-        "compartment": Field(int),
-        "samples": Field(int, high=MAX_GOAL_SAMPLES),
-        "position_std": Field(list, high=ROOM, length=2),
-        "yaw_deg": Field(float, required=False, low=-360.0, high=360.0),
-        "yaw_std_deg": Field(float, high=180.0),
-        "seed": Field(int, low=0, high=2**63 - 1),
-        "min_samples": Field(int, required=False, high=MAX_GOAL_SAMPLES),
-        "height_std": Field(float, required=False, high=1.0),
-        "tilt_std_deg": Field(float, required=False, high=90.0),
-    },
+_CABINET: dict[str, Field] = {
+    "opening_x": _COORD,
+    "center_y": _COORD,
+    "width": _LENGTH,
+    "depth": _LENGTH,
+    "height": _LENGTH,
+    "board": Field(float, high=0.5),
+    "shelves": Field(list, low=-ROOM, high=ROOM),
 }
 
 
 def _parse(data: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Check tables, keys, types and ranges against the schema; ``{table: {key: value}}``."""
-    tables = {k for k in _SCHEMA if k}
+    """Check the common tables' keys, types and ranges; ``{table: {key: value}}``.
+
+    The furniture's table (``[cabinet]`` or ``[furniture]``) is left to its parser.
+    """
+    tables = {k for k in COMMON_SCHEMA if k} | {"cabinet", FURNITURE_TABLE}
     top = {k: v for k, v in data.items() if k not in tables}
     out: dict[str, dict[str, Any]] = {}
-    for table, schema in _SCHEMA.items():
+    for table, schema in COMMON_SCHEMA.items():
         section = top if table == "" else data.get(table)
         if section is None:
             raise ValueError(f"missing table [{table}]")
@@ -341,29 +260,21 @@ def _parse(data: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> CabinetScene:
-    """A :class:`CabinetScene` from parsed TOML (geometry-independent checks only)."""
+def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> SceneBase:
+    """A scene from parsed TOML: a :class:`CabinetScene` for ``[cabinet]``, a
+    :class:`~skillplan.skills.furniture_scene.FurnitureScene` for ``[furniture]``
+    (checks that need no object geometry)."""
+    has_cabinet, has_furniture = "cabinet" in data, FURNITURE_TABLE in data
+    if has_cabinet and has_furniture:
+        raise ValueError("a scene has one of [cabinet] or [furniture], not both")
+    if not has_cabinet and not has_furniture:
+        raise ValueError("missing table [cabinet] (or [furniture], a mesh or URDF)")
     p = _parse(data)
-    obj, cab, goal = p["object"], p["cabinet"], p["goal"]
-    down = obj.get("down")
-    extra = {}
-    if "min_samples" in goal:
-        extra["goal_min_samples"] = goal["min_samples"]
-    if "height_std" in goal:
-        extra["goal_height_std"] = goal["height_std"]
-    if "tilt_std_deg" in goal:
-        extra["goal_tilt_std"] = float(np.deg2rad(goal["tilt_std_deg"]))
+    if has_furniture:
+        return furniture_scene(data[FURNITURE_TABLE], common_fields(p, source), source)
+    cab = parse_table("[cabinet]", data["cabinet"], _CABINET)
     return CabinetScene(
-        name=p[""]["name"],
-        description=p[""]["description"],
-        source=source,
-        object=_scene_object(obj.get("mesh", "bottle"), source),
-        object_resting=obj.get("resting"),
-        object_down=None if down is None else (down[0], down[1], down[2]),
-        object_position=np.asarray(obj["position"], dtype=np.float64),
-        object_yaw=float(np.deg2rad(obj["yaw_deg"])),
-        position_std=obj["position_std"],
-        yaw_std=float(np.deg2rad(obj["yaw_std_deg"])),
+        **common_fields(p, source),
         opening_x=cab["opening_x"],
         center_y=cab["center_y"],
         width=cab["width"],
@@ -371,21 +282,7 @@ def scene_from_dict(data: dict[str, Any], source: Path | None = None) -> Cabinet
         height=cab["height"],
         board=cab["board"],
         shelves=tuple(cab["shelves"]),
-        goal_compartment=goal["compartment"],
-        goal_samples=goal["samples"],
-        goal_position_std=np.asarray(goal["position_std"], dtype=np.float64),
-        goal_yaw_std=float(np.deg2rad(goal["yaw_std_deg"])),
-        goal_yaw=float(np.deg2rad(goal.get("yaw_deg", obj["yaw_deg"]))),
-        goal_seed=goal["seed"],
-        **extra,
     )
-
-
-def _scene_object(value: str, source: Path | None) -> ObjectSpec:
-    """The object a scene's ``mesh`` names: a shipped name, or a file beside the scene."""
-    if source is not None and not names_shipped_object(value):
-        return load_object(source.parent / value)
-    return load_object(value)
 
 
 def list_scenes() -> list[str]:
@@ -393,16 +290,17 @@ def list_scenes() -> list[str]:
     return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
 
 
-def load_scene(name_or_path: str | Path) -> CabinetScene:
+def load_scene(name_or_path: str | Path) -> SceneBase:
     """Read a scene: a bare name from ``data/scenes/``, anything else as a path.
 
-    The scene is checked against its object (:meth:`CabinetScene.check_object`).
+    The scene is checked against its object (``check_object``).
 
     Raises:
         ValueError: one line naming the file and the problem (unknown scene, TOML
             syntax, unknown/missing keys, wrong types, non-positive sizes, overlapping
-            or floating shelves, compartment out of range or too low, a cabinet
-            overlapping the object's initial pose, a bad object file or pose).
+            or floating shelves, compartment out of range or too low, furniture
+            overlapping the object's initial pose, a bad object, furniture or URDF
+            file, a bad compartment box).
     """
     path = resolve_shipped(name_or_path, SCENES_DIR, "scene", "--scene")
     data = read_toml(path, "scene")

@@ -29,6 +29,7 @@ from torch import Tensor
 
 from skillplan.backend import fan_out
 from skillplan.skills._poses import to_object_frame
+from skillplan.skills.boxes import Obstacles
 from skillplan.skills.push_problem import perturb_poses
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.sampling import randomized_push
@@ -64,7 +65,7 @@ def execute_plan(
     theta: Tensor,
     pushes: PushGeometry,
     config: SceneConfig,
-    obstacles: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    obstacles: Obstacles,
     initial_mean: Tensor,
     position_std: float,
     yaw_std: float,
@@ -83,7 +84,7 @@ def execute_plan(
         theta: the plan's push coordinates.
         pushes: the push layout used by the planner.
         config: the push scene (pusher, object, randomisation, simulator settings).
-        obstacles: static boxes ``(center, half_extents)`` (the cabinet's boards).
+        obstacles: the furniture (the cabinet's boards, a mesh's triangles).
         initial_mean, position_std, yaw_std: the initial belief.
         contains: goal-volume test of poses ``[..., 7]`` -> bool ``[...]``.
         runs: executions.
@@ -131,7 +132,7 @@ def execute_runs(
     theta: Tensor,
     pushes: PushGeometry,
     config: SceneConfig,
-    obstacles: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    obstacles: Obstacles,
     belief: tuple[Tensor, float, float],
     contains: Callable[[Tensor], Tensor],
     starts: Tensor,
@@ -147,7 +148,7 @@ def execute_runs(
     """
     mean, position_std, yaw_std = belief
     out = []
-    with PushScene(config, obstacles) as scene:
+    with PushScene(config, obstacles.boxes, meshes=obstacles.meshes) as scene:
         for run, start_pose in zip(run_ids, starts, strict=True):
             pose = start_pose.numpy()
             poses, seg_starts, seg_ends, settled = [pose], [], [], True

@@ -1,14 +1,16 @@
 """Goal distributions for "object in cabinet" (App. E.1, "Generating Goal Distributions").
 
-The pipeline, for the goal compartment of a :class:`~skillplan.skills.cabinet.CabinetScene`:
+The pipeline, for the goal compartment of a scene (:class:`~skillplan.skills.scene_base.SceneBase`:
+the parametric cabinet or mesh or URDF furniture):
 
 1. the object's stable poses (``geometry.poses``: upright, front, back), each placed
    with its centre of mass above the centre of the compartment floor, resting on it;
 2. ``samples`` planar Gaussian perturbations ``(dx, dy, dyaw)`` of each, the yaw
    about the vertical through the centre of mass;
-3. samples whose convex hull collides with a board are rejected (FCL through one
-   ``trimesh.collision.CollisionManager`` holding the boards, reused for every check;
-   the hull is moved by ``set_transform``);
+3. samples whose convex hull collides with the furniture are rejected (FCL through
+   one ``trimesh.collision.CollisionManager`` holding its parts, reused for every
+   check; the hull is moved by ``set_transform``): the cabinet's boards, or the
+   furniture's concave mesh itself;
 4. the remaining samples must lie inside the compartment (every hull vertex);
 5. a :class:`~skillplan.distributions.PoseMixture` (Gaussian position x Bingham
    orientation) is fitted by EM with one component per stable pose that kept at
@@ -35,9 +37,9 @@ from torch import Tensor
 
 from skillplan.distributions import Bingham, PoseGaussianBingham, PoseMixture
 from skillplan.fitting import fit_pose_mixture
-from skillplan.skills.boxes import quat_matrices
-from skillplan.skills.cabinet import CabinetScene
+from skillplan.skills.boxes import hull_points, quat_matrices
 from skillplan.skills.object_geometry import ObjectGeometry
+from skillplan.skills.scene_base import SceneBase
 
 __all__ = ["SUPPORT_GAP", "BoardCollisionChecker", "GoalSet", "generate_goal", "perturbed_poses"]
 
@@ -54,7 +56,7 @@ class GoalSet:
         samples: ``[N, 7]`` kept samples (collision-free, contained).
         labels: ``[N]`` resting-pose index (into ``geometry.poses``) of each kept sample.
         pose_names: names of the kept poses, in component order.
-        rejected_collision: ``[M, 7]`` samples whose hull collides with a board.
+        rejected_collision: ``[M, 7]`` samples whose hull collides with the furniture.
         rejected_outside: ``[L, 7]`` collision-free samples not inside the compartment.
         stats: counts per stage and pose, ``seconds_per_check`` of the FCL test, the seed.
     """
@@ -75,26 +77,34 @@ class GoalSet:
 
 
 class BoardCollisionChecker:
-    """FCL collision test of the object's convex hull against a scene's boards.
+    """FCL collision test of the object's convex hull against a scene's furniture.
 
-    One ``CollisionManager`` holds the boards and another the hull; every check
-    moves the hull with ``set_transform`` and asks ``in_collision_other``.
+    One ``CollisionManager`` holds the furniture's parts (the cabinet's boards, or
+    a mesh's triangles) and another the hull; every check moves the hull with
+    ``set_transform`` and asks ``in_collision_other``. FCL tests a convex part as a
+    solid but a concave mesh by its triangles, so a hull wholly inside a thick
+    part of one would pass: a pose whose every hull vertex lies inside the
+    furniture's boxes (:meth:`~skillplan.skills.scene_base.SceneBase.boxes`, which
+    cover its solid) collides too.
 
     Args:
-        scene: its :meth:`~skillplan.skills.cabinet.CabinetScene.boards` are the obstacles.
+        scene: its :meth:`~skillplan.skills.scene_base.SceneBase.collision_parts` are
+            the obstacles.
         geometry: the object; its convex hull is the moving body.
     """
 
-    def __init__(self, scene: CabinetScene, geometry: ObjectGeometry) -> None:
-        self._boards = trimesh.collision.CollisionManager()
-        for box in scene.boards():
-            self._boards.add_object(box.name, box.mesh())
+    def __init__(self, scene: SceneBase, geometry: ObjectGeometry) -> None:
+        self._parts = trimesh.collision.CollisionManager()
+        for name, mesh in scene.collision_parts():
+            self._parts.add_object(name, mesh)
         self._object = trimesh.collision.CollisionManager()
         hull = trimesh.Trimesh(geometry.hull_vertices, geometry.hull_faces, process=False)
         self._object.add_object("object", hull)
+        self._geometry = geometry
+        self._boxes = scene.boxes()
 
     def collides(self, poses: NDArray[np.float64]) -> tuple[NDArray[np.bool_], float]:
-        """Whether the hull at each pose ``[N, 7]`` collides with a board, ``[N]``.
+        """Whether the hull at each pose ``[N, 7]`` collides with the furniture, ``[N]``.
 
         Returns:
             ``(in collision [N], seconds per check)``; the time covers
@@ -109,13 +119,27 @@ class BoardCollisionChecker:
         start = time.perf_counter()
         for i, t in enumerate(transforms):  # FCL answers one query at a time
             self._object.set_transform("object", t)
-            out[i] = self._boards.in_collision_other(self._object)
+            out[i] = self._parts.in_collision_other(self._object)
         elapsed = time.perf_counter() - start
-        return out, elapsed / max(len(p), 1)
+        return out | self._buried(p, ~out), elapsed / max(len(p), 1)
+
+    def _buried(self, poses: NDArray[np.float64], clear: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """``[N]``: the ``clear`` poses ``[N, 7]`` whose every hull vertex is inside some box
+        (tested first on one vertex, then on all where that one is inside)."""
+        buried = clear.copy()
+        for vertices in (slice(0, 1), slice(None)):
+            if not buried.any():
+                break
+            pts = hull_points(poses[buried], self._geometry)[:, vertices]  # [n, V, 3]
+            inside = np.zeros(pts.shape[:2], dtype=bool)
+            for box in self._boxes:
+                inside |= box.contains(pts)
+            buried[buried] = inside.all(-1)
+        return buried
 
 
 def perturbed_poses(
-    scene: CabinetScene,
+    scene: SceneBase,
     geometry: ObjectGeometry,
     rng: np.random.Generator,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
@@ -179,12 +203,12 @@ def _with_tilt_floor(mixture: PoseMixture, tilt_std: float) -> PoseMixture:
 
 
 def generate_goal(
-    scene: CabinetScene, geometry: ObjectGeometry | None = None, *, seed: int | None = None
+    scene: SceneBase, geometry: ObjectGeometry | None = None, *, seed: int | None = None
 ) -> GoalSet:
     """Run the App. E.1 pipeline on the scene's goal compartment.
 
     Args:
-        scene: the cabinet and its ``goal_*`` settings.
+        scene: the furniture and its ``goal_*`` settings.
         geometry: the object (default: the scene's).
         seed: seeds the perturbations (default: ``scene.goal_seed``); same seed, same goal.
 

@@ -228,7 +228,9 @@ class PushScene:
         config: the scene.
         obstacles: static axis-aligned boxes ``(center [3], half_extents [3])`` in
             world coordinates (e.g. a cabinet's boards); the data collector has none.
-        obstacle_friction: their lateral friction coefficient.
+        obstacle_friction: their lateral friction coefficient, and the meshes'.
+        meshes: static concave triangle meshes ``(vertices [V, 3], faces [F, 3])`` in
+            world coordinates (furniture given as a mesh: Bullet's BVH triangle mesh).
 
     Example:
         >>> with PushScene(SceneConfig()) as scene:  # doctest: +SKIP
@@ -240,6 +242,7 @@ class PushScene:
         config: SceneConfig,
         obstacles: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]] = (),
         obstacle_friction: float = 0.5,
+        meshes: Sequence[tuple[NDArray[np.float64], NDArray[np.int64]]] = (),
     ) -> None:
         self.config = config
         self.geometry = ObjectGeometry.load(config.object)
@@ -257,6 +260,7 @@ class PushScene:
         plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
         self.counter = pb.createMultiBody(0.0, plane, physicsClientId=c)
         self.obstacles = [self._box(center, half, obstacle_friction) for center, half in obstacles]
+        self.obstacles += [self._mesh(v, f, obstacle_friction) for v, f in meshes]
         g = self.geometry
         hull = pb.createCollisionShape(
             pb.GEOM_MESH, vertices=(g.hull_vertices - g.center_mass).tolist(), physicsClientId=c
@@ -297,6 +301,23 @@ class PushScene:
             basePosition=np.asarray(center, dtype=np.float64).tolist(),
             physicsClientId=self._c,
         )
+        pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=self._c)
+        return int(body)
+
+    def _mesh(self, vertices: NDArray, faces: NDArray, friction: float) -> int:
+        v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+            raise ValueError(
+                f"an obstacle mesh needs vertices [V, 3] and faces [F, 3], got {v.shape}, {f.shape}"
+            )
+        shape = pb.createCollisionShape(
+            pb.GEOM_MESH,
+            vertices=v.tolist(),
+            indices=f.reshape(-1).tolist(),
+            flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+            physicsClientId=self._c,
+        )
+        body = pb.createMultiBody(0.0, shape, physicsClientId=self._c)
         pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=self._c)
         return int(body)
 

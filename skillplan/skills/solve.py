@@ -1,11 +1,12 @@
 """``skillplan solve`` end to end: scene -> goal mixture -> plan -> PyBullet executions.
 
-:func:`solve` loads a cabinet scene and a push model (refusing a model trained on
-another object), generates the goal mixture (App. E.1), plans with
-:class:`~skillplan.skills.planner.SkillPlanner` and optionally executes the plan
-``execute`` times (:func:`~skillplan.skills.execute.execute_plan`). It returns
-the report (the keys of ``skillplan solve --json``) and the pieces a recording
-or a figure needs (:class:`SolveResult`).
+:func:`solve` loads a scene (the cabinet, or mesh or URDF furniture) and a push
+model (refusing a model trained on another object), generates the goal mixture
+(App. E.1), plans with :class:`~skillplan.skills.planner.SkillPlanner` and
+optionally executes the plan ``execute`` times
+(:func:`~skillplan.skills.execute.execute_plan`). It returns the report (the keys
+of ``skillplan solve --json``) and the pieces a recording or a figure needs
+(:class:`SolveResult`).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from torch import Tensor
 from skillplan._paths import MODELS_DIR
 from skillplan._schema import read_json
 from skillplan.backend import check_backend
-from skillplan.skills.cabinet import CabinetScene, load_scene
+from skillplan.skills.cabinet import load_scene
 from skillplan.skills.checkpoint import card_path, load_model, read_card
 from skillplan.skills.execute import Execution, Replanner, execute_plan
 from skillplan.skills.goals import GoalSet, generate_goal
@@ -32,6 +33,7 @@ from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.scene import SceneConfig
+from skillplan.skills.scene_base import SceneBase
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -55,7 +57,7 @@ class SolveResult:
     """Everything :func:`solve` produced."""
 
     report: dict[str, Any]
-    scene: CabinetScene
+    scene: SceneBase
     geometry: ObjectGeometry
     goal: GoalSet
     plan: SkillPlan
@@ -111,10 +113,11 @@ def shipped_model(geometry: ObjectGeometry) -> Path:
     )
 
 
-def _box_tensors(scene: CabinetScene) -> tuple[Tensor, Tensor]:
-    boards = scene.boards()
-    centers = torch.tensor(np.stack([b.center for b in boards]), dtype=torch.float64)
-    halves = torch.tensor(np.stack([b.half_extents for b in boards]), dtype=torch.float64)
+def _box_tensors(scene: SceneBase) -> tuple[Tensor, Tensor]:
+    """``(centers [B, 3], half_extents [B, 3])`` of the furniture's boxes (the planner's costs)."""
+    boxes = scene.boxes()
+    centers = torch.tensor(np.stack([b.center for b in boxes]), dtype=torch.float64)
+    halves = torch.tensor(np.stack([b.half_extents for b in boxes]), dtype=torch.float64)
     return centers, halves
 
 
@@ -125,7 +128,7 @@ floor is 2 mm), and half of the predicted resting poses would otherwise poke
 through the floor. A simulated bottle never does, so executions are unaffected."""
 
 
-def _containment(scene: CabinetScene, pushes: PushGeometry) -> Callable[[Tensor], Tensor]:
+def _containment(scene: SceneBase, pushes: PushGeometry) -> Callable[[Tensor], Tensor]:
     room = scene.compartment()
     lower = torch.as_tensor(room.lower, dtype=pushes.dtype).clone()
     lower[2] -= FLOOR_TOLERANCE
@@ -142,7 +145,7 @@ def _containment(scene: CabinetScene, pushes: PushGeometry) -> Callable[[Tensor]
 class Setup:
     """A scene, its goal and a push model, ready to plan (:func:`prepare`)."""
 
-    scene: CabinetScene
+    scene: SceneBase
     geometry: ObjectGeometry
     model: Any
     card: dict[str, Any]
@@ -190,24 +193,24 @@ def prepare(
     Raises:
         ValueError: unknown or invalid scene, unreadable or mismatched model.
     """
-    cabinet = load_scene(scene)
-    geometry = ObjectGeometry.load(cabinet.object)
+    loaded = load_scene(scene)
+    geometry = ObjectGeometry.load(loaded.object)
     model_path = shipped_model(geometry) if model_path is None else Path(model_path)
     model = load_model(model_path, kind="mdn").to(device)
     card = check_model_object(model_path, geometry)
-    push_config = SceneConfig(object=cabinet.object)
+    push_config = SceneConfig(object=loaded.object)
     pushes = PushGeometry(geometry, push_config.sampling, push_config.pusher_radius)
     return Setup(
-        scene=cabinet,
+        scene=loaded,
         geometry=geometry,
         model=model,
         card=card,
         model_path=model_path,
         push_config=push_config,
         pushes=pushes,
-        goal=generate_goal(cabinet, geometry),
-        contains=_containment(cabinet, pushes),
-        initial_mean=torch.from_numpy(cabinet.initial_pose(geometry)),
+        goal=generate_goal(loaded, geometry),
+        contains=_containment(loaded, pushes),
+        initial_mean=torch.from_numpy(loaded.initial_pose(geometry)),
     )
 
 
@@ -225,7 +228,7 @@ def solve(
     workers: int | None = None,
     address: str | None = None,
 ) -> SolveResult:
-    """Plan pushes that put the scene's object in its cabinet; optionally execute them.
+    """Plan pushes that put the scene's object in its furniture; optionally execute them.
 
     Args:
         scene: a scene name under ``data/scenes`` or a TOML path.
@@ -256,14 +259,14 @@ def solve(
     if replan and backend != "local":
         raise ValueError("closed-loop executions (--replan) run with --backend local only")
     setup = prepare(scene, model_path, device)
-    cabinet, goal = setup.scene, setup.goal
+    loaded, goal = setup.scene, setup.goal
     searches = config.max_steps + config.restarts  # at most
     tick = progress("plan", config.iterations * searches) if progress else None
     with torch.inference_mode():
         plan = setup.planner(config).solve(seed, tick)
     plan_time = time.perf_counter() - start
     if not math.isfinite(plan.cost):
-        raise RuntimeError(f"the planner found no finite-cost plan for {cabinet.name}")
+        raise RuntimeError(f"the planner found no finite-cost plan for {loaded.name}")
     executions: list[Execution] = []
     if execute > 0:
         tick = progress("execute", execute) if progress else None
@@ -271,10 +274,10 @@ def solve(
             plan.theta,
             setup.pushes,
             setup.push_config,
-            [(b.center, b.half_extents) for b in cabinet.boards()],
+            loaded.obstacles(),
             setup.initial_mean,
-            cabinet.position_std,
-            cabinet.yaw_std,
+            loaded.position_std,
+            loaded.yaw_std,
             setup.contains,
             execute,
             seed=seed + 1,
@@ -285,8 +288,9 @@ def solve(
             address=address,
         )
     report: dict[str, Any] = {
-        "scene": cabinet.name,
-        "scene_file": None if cabinet.source is None else str(cabinet.source),
+        "scene": loaded.name,
+        "scene_file": None if loaded.source is None else str(loaded.source),
+        "furniture": loaded.furniture_report(),
         "model": str(setup.model_path),
         "model_val_nll": setup.card.get("val_nll"),
         "device": str(torch.device(device)),
@@ -322,4 +326,4 @@ def solve(
         report["executed_success_rate"] = float(np.mean([e.success for e in executions]))
         report["executed_settled_rate"] = float(np.mean([e.settled for e in executions]))
     report["wall_time_s"] = time.perf_counter() - start
-    return SolveResult(report, cabinet, setup.geometry, goal, plan, executions, setup.pushes)
+    return SolveResult(report, loaded, setup.geometry, goal, plan, executions, setup.pushes)

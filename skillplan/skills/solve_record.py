@@ -2,7 +2,9 @@
 
 Recording (``step`` timeline: 0 = initial belief, ``s`` = after push ``s``):
 
-- static ``world/scene/cabinet`` (board meshes), ``world/scene/counter``,
+- static ``world/scene/cabinet`` (the furniture's mesh: the cabinet's boards or the
+  mesh or URDF; the name is historical), ``world/scene/boxes`` (the planner's boxes
+  of its solid), ``world/scene/compartment`` (the goal compartment), ``world/scene/counter``,
   ``world/goal/samples`` (kept goal samples' centres of mass, coloured by
   resting pose) and ``world/goal/components/k`` (the object at each component's mode);
 - ``world/object/initial`` (the object at the belief's mean pose);
@@ -46,9 +48,18 @@ def record_solve(result: SolveResult, path: str | Path) -> Path:
     g, plan, goal = result.geometry, result.plan, result.goal
     verts, faces = np.asarray(g.mesh.vertices), np.asarray(g.mesh.faces)
     with viz.open_recording(path, "skillplan-solve") as rec:
-        cab = result.scene.meshes()
+        scene = result.scene
+        cab = scene.meshes()
         viz.log_mesh(
             rec, "scene/cabinet", cab.vertices, cab.faces, color=(170, 140, 110), static=True
+        )
+        boxes = scene.boxes()
+        low = np.stack([b.lower for b in boxes])
+        high = np.stack([b.upper for b in boxes])
+        viz.log_box(rec, "scene/boxes", low, high, color=(120, 90, 60), static=True)
+        room = scene.compartment()
+        viz.log_box(
+            rec, "scene/compartment", room.lower, room.upper, color=(60, 180, 75), static=True
         )
         viz.log_box(rec, "scene/counter", [0.2, -0.8, -0.01], [1.8, 0.8, 0.0], static=True)
         colors = np.array(
@@ -92,9 +103,9 @@ def record_solve(result: SolveResult, path: str | Path) -> Path:
 
 
 def plot_solve(result: SolveResult, path: str | Path) -> Path:
-    """Top (x-y) and side (x-z) views: cabinet, goal samples, the object's predicted centre
-    of mass before the pushes (step 0, the initial belief) and after each push (step s),
-    the planned pushes as arrows (the first shared by all particles, later ones on
+    """Top (x-y) and side (x-z) views: the furniture's boxes, goal samples, the object's
+    predicted centre of mass before the pushes (step 0, the initial belief) and after each
+    push (step s), the planned pushes as arrows (the first shared by all particles, later ones on
     :data:`_ARROWS` particles), the executions' pushes and where they left the object."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
@@ -111,13 +122,13 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
     names = ("y (m)", "z (m)")
     titles = ("top view (from above)", "side view (from the side, along y)")
     for ax, (i, j), label, title in zip(axes, views, names, titles, strict=True):
-        for box in result.scene.boards():
+        seen_along = 3 - i - j  # the axis the view looks along: z from above, y from the side
+        for box in result.scene.boxes():
             lo, hi = box.lower, box.upper
-            # a board that covers the view (top and shelves from above, walls from the
-            # side) is drawn as an outline, so the inside stays visible
-            covers = (
-                box.name.startswith(("top", "shelf")) if j == 1 else box.name.startswith("wall")
-            )
+            # a box that covers the view (a plate thinnest along the line of sight: top
+            # and shelves from above, walls from the side) is drawn as an outline, so
+            # the inside stays visible
+            covers = int(np.argmin(box.half_extents)) == seen_along
             ax.add_patch(
                 Rectangle(
                     (lo[i], lo[j]),
