@@ -56,7 +56,7 @@ bookcase (33 at 1 cm, 127 at 2.5 mm)."""
 
 MAX_EXTENT = 10.0
 """Largest extent (m) of a piece of furniture (the scenes' room): a larger mesh is
-almost always in millimetres or centimetres."""
+almost always in millimetres (over 100 "m") or centimetres."""
 
 MIN_EXTENT = 0.01
 """Smallest largest extent (m): a mesh smaller than this is in another unit than metres."""
@@ -189,10 +189,10 @@ def _check_size(path: Path, mesh: trimesh.Trimesh, pitch: float) -> None:
     """Refuse a mesh in another unit than metres, too many triangles, too many voxels."""
     extent = float(mesh.extents.max())
     if extent > MAX_EXTENT:
-        hint = "millimetres" if extent > 100 * MAX_EXTENT else "another unit than metres"
+        hint = "millimetres" if extent > 100.0 else "centimetres"
         raise ValueError(
             f"furniture {path}: its largest extent is {extent:g} m, which suggests {hint}; "
-            "give scale = 0.001 (mm) or the right factor in [furniture]"
+            "give scale = 0.001 (mm), 0.01 (cm) or the right factor in [furniture]"
         )
     if extent < MIN_EXTENT:
         raise ValueError(

@@ -318,7 +318,12 @@ class PushScene:
             physicsClientId=self._c,
         )
         body = pb.createMultiBody(0.0, shape, physicsClientId=self._c)
-        pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=self._c)
+        # Bullet pads a triangle mesh by a 1 mm margin (measured: the bottle rests 2.0 mm
+        # above a mesh shelf, 1.0 mm above the counter or a box, the hull's own margin);
+        # without it the mesh's faces are where its triangles are, as a box's are
+        pb.changeDynamics(
+            body, -1, lateralFriction=friction, collisionMargin=0.0, physicsClientId=self._c
+        )
         return int(body)
 
     @property
