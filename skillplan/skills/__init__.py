@@ -16,7 +16,13 @@ that loading a dataset does not pull in the simulator):
 - :mod:`~skillplan.skills.collect`: the resumable parallel collector (``skillplan collect``).
 - :mod:`~skillplan.skills.dataset`: manifest, shards, checksums, the torch loader.
 - :mod:`~skillplan.skills.record`: a Rerun recording of a dataset's pushes.
-- :mod:`~skillplan.skills.cabinet`, :mod:`~skillplan.skills.boxes`: cabinet scenes (TOML), boards.
+- :mod:`~skillplan.skills.scene_base`: what every scene shares (object, belief, goal) and asks
+  of its furniture.
+- :mod:`~skillplan.skills.cabinet`, :mod:`~skillplan.skills.boxes`: scene files (TOML), the
+  parametric cabinet and its boards.
+- :mod:`~skillplan.skills.furniture_scene`, :mod:`~skillplan.skills.furniture`: furniture from
+  a mesh or URDF (:mod:`~skillplan.skills.urdf_geometry`) with compartments as boxes, and its
+  box decomposition (:mod:`~skillplan.skills.voxel_boxes`).
 - :mod:`~skillplan.skills.goals`: the "object in cabinet" goal mixture (App. E.1).
 - :mod:`~skillplan.skills.pushes`: the planner's push coordinates and their layout.
 - :mod:`~skillplan.skills.costs`: penetration costs of pushes and predicted poses (App. E.4).

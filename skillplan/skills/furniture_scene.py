@@ -51,6 +51,7 @@ FURNITURE_TABLE = "furniture"
 """The scene file's table for mesh or URDF furniture."""
 
 MAX_COMPARTMENTS = 100
+"""Compartments a piece of furniture may list (each is checked against its boxes at load)."""
 
 _SCHEMA: dict[str, Field] = {
     "mesh": Field(str, required=False),

@@ -10,7 +10,8 @@ the parametric cabinet or mesh or URDF furniture):
 3. samples whose convex hull collides with the furniture are rejected (FCL through
    one ``trimesh.collision.CollisionManager`` holding its parts, reused for every
    check; the hull is moved by ``set_transform``): the cabinet's boards, or the
-   furniture's concave mesh itself;
+   furniture's concave mesh itself (and a hull wholly inside its solid, which
+   crosses no triangle: :class:`BoardCollisionChecker`);
 4. the remaining samples must lie inside the compartment (every hull vertex);
 5. a :class:`~skillplan.distributions.PoseMixture` (Gaussian position x Bingham
    orientation) is fitted by EM with one component per stable pose that kept at
@@ -125,17 +126,20 @@ class BoardCollisionChecker:
 
     def _buried(self, poses: NDArray[np.float64], clear: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """``[N]``: the ``clear`` poses ``[N, 7]`` whose every hull vertex is inside some box
-        (tested first on one vertex, then on all where that one is inside)."""
-        buried = clear.copy()
-        for vertices in (slice(0, 1), slice(None)):
-            if not buried.any():
-                break
-            pts = hull_points(poses[buried], self._geometry)[:, vertices]  # [n, V, 3]
-            inside = np.zeros(pts.shape[:2], dtype=bool)
-            for box in self._boxes:
-                inside |= box.contains(pts)
-            buried[buried] = inside.all(-1)
-        return buried
+        (all vertices tested only where the first one is inside)."""
+        out = np.zeros(len(poses), dtype=bool)
+        idx = np.flatnonzero(clear)
+        pts = hull_points(poses[idx], self._geometry)  # [n, V, 3]
+        first = self._in_boxes(pts[:, 0])  # [n]
+        out[idx[first]] = self._in_boxes(pts[first]).all(-1)
+        return out
+
+    def _in_boxes(self, points: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether each point ``[..., 3]`` is inside some box, ``[...]``."""
+        inside = np.zeros(points.shape[:-1], dtype=bool)
+        for box in self._boxes:
+            inside |= box.contains(points)
+        return inside
 
 
 def perturbed_poses(

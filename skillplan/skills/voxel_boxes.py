@@ -35,9 +35,10 @@ from skillplan.skills.boxes import Box
 __all__ = ["box_decomposition", "solid_voxels", "triangle_box_overlap", "voxel_count"]
 
 _SLACK = 1e-6
-"""Voxels within this fraction of a pitch of a face are tested too (rounding), and..."""
+"""Voxels within this fraction of a pitch of a triangle are candidates too (rounding)."""
+
 _TOUCH = 1.0 + 1e-6
-"""... tested this much larger: a face on a voxel boundary marks the voxels on both sides."""
+"""Candidates are tested this much larger, so a face on a voxel boundary marks both sides."""
 
 _CHUNK = 500_000
 """Triangle-voxel pairs tested at once (a few tens of MB of float64)."""

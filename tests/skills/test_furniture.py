@@ -318,6 +318,10 @@ def test_urdf_geometry_is_placed_as_the_urdf_says(tmp_path):
     np.testing.assert_allclose(axis.bounds[:, 2], [0.01, 0.41], atol=1e-9)
     centre = placed(np.zeros((1, 3)), [0.39, 0.23, 0.21])[0]
     np.testing.assert_allclose(axis.bounds.mean(0)[:2], centre[:2], atol=1e-3)
+    # PyBullet's global scaling scales frames and shapes alike, about the base's origin
+    unit, twice = urdf_parts(path, [0, 0, 0], 0.0, 1.0), urdf_parts(path, [0, 0, 0], 0.0, 2.0)
+    for (_, a), (_, b) in zip(unit, twice, strict=True):
+        np.testing.assert_allclose(b.vertices, 2 * a.vertices, atol=1e-6)
 
 
 # -- scene files: end to end and bad input -----------------------------------------------
