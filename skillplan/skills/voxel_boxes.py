@@ -41,7 +41,7 @@ _TOUCH = 1.0 + 1e-6
 """Candidates are tested this much larger, so a face on a voxel boundary marks both sides."""
 
 _CHUNK = 500_000
-"""Triangle-voxel pairs tested at once (a few tens of MB of float64)."""
+"""Voxel columns laid out at once (each tested at up to 5 voxels: tens of MB of float64)."""
 
 
 def triangle_box_overlap(
