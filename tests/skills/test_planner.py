@@ -267,6 +267,7 @@ def test_one_planning_stack():
     for name, text in sources.items():
         for core in ("cem_refit", "cem_sample", "chain_samples", "log_prob(final"):
             assert core not in text, f"skills/{name} uses {core!r}: that is the core's job"
-    # the Problem's dynamics, and the one-push predictions of the E.3 comparison
+    # the Problem's dynamics, the one-push predictions of the E.3 comparison and the
+    # benchmark of the model's throughput
     samplers = sorted(n for n, t in sources.items() if "model.sample(" in t)
-    assert samplers == ["e3.py", "push_problem.py"], samplers
+    assert samplers == ["e3.py", "push_problem.py", "solve_bench.py"], samplers
