@@ -46,6 +46,7 @@ GoalMap = Callable[[Tensor], Tensor]
 RunningCost = Callable[[Tensor, Tensor], Tensor]
 StateCost = Callable[[Tensor], Tensor]
 TerminalFit = Callable[[Tensor, Tensor], Distribution]
+GoalLogProb = Callable[[Tensor], Tensor]
 Trajectory = BeliefTrajectory | ParticleTrajectory
 Constraint = Callable[[Trajectory, Tensor], Tensor]
 
@@ -169,6 +170,10 @@ class Problem:
         terminal_fit: ``fit(x [B, S, d], weights [B, S]) -> Distribution`` with batch
             ``[B]``, a maximum-likelihood fit in the goal space (default
             :func:`fit_gaussian_terminal`; e.g. a pose mixture for pose goals).
+        goal_log_prob: for ``loss_method="sigma_points"``, an optional fused
+            ``x [..., n] -> goal.log_prob(goal_map(x)) [...]`` that the loss calls
+            instead of the two (it must give the same values; e.g. the arm's density
+            read off palm frames, :mod:`skillplan.tasks.arm_density`).
     """
 
     def __init__(
@@ -189,6 +194,7 @@ class Problem:
         state_cost: StateCost | None = None,
         terminal: str = "particles",
         terminal_fit: TerminalFit | None = None,
+        goal_log_prob: GoalLogProb | None = None,
     ) -> None:
         if not isinstance(initial_belief, (Gaussian, ParticleBelief)):
             raise TypeError(
@@ -232,6 +238,9 @@ class Problem:
                 "off the support; use projection='M' (paper Sec. 5.2.4)"
             )
         self.goal_map = goal_map
+        if goal_log_prob is not None and loss_method != "sigma_points":
+            raise ValueError("goal_log_prob replaces the sigma-point loss's density only")
+        self.goal_log_prob = goal_log_prob
         self.running_cost = running_cost
         self.constraints = tuple(constraints)
         self.propagator: Propagator | MonteCarloChain = propagator or UnscentedTransform(2.0)
@@ -292,6 +301,8 @@ class Problem:
             return information_loss(self.loss, q, self.goal, self.projection, self.loss_method)
         if self.loss_method == "sigma_points":
             points, weights = self._goal_transform.sigma_points(terminal)  # [B, P, n]
+            if self.goal_log_prob is not None:
+                return -(weights * self.goal_log_prob(points)).sum(-1)
             mapped = points if self.goal_map is None else self.goal_map(points)
             log_p = self.goal.log_prob(mapped.movedim(-2, 0)).movedim(0, -1)  # [B, P]
             return -(weights * log_p).sum(-1)

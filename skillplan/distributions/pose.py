@@ -52,6 +52,26 @@ def quaternion_left_matrix(r: Tensor) -> Tensor:
     return torch.stack([torch.stack(row, -1) for row in rows], -2)
 
 
+def quaternion_outer(R: Tensor) -> Tensor:
+    """``4 q q^T [..., 4, 4]`` (xyzw) of the unit quaternion ``q`` of rotations ``R [..., 3, 3]``.
+
+    Affine in ``R``: the diagonal is ``1 +/- R_00 +/- R_11 +/- R_22``, the rest sums
+    and differences of opposite off-diagonal entries (Markley 2008, eq. 8).
+    """
+    r = R.unbind(-2)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (row.unbind(-1) for row in r)
+    one = torch.ones_like(r00)
+    xy, xz, xw = r01 + r10, r02 + r20, r21 - r12
+    yz, yw, zw = r12 + r21, r02 - r20, r10 - r01
+    rows = (
+        (one + r00 - r11 - r22, xy, xz, xw),
+        (xy, one - r00 + r11 - r22, yz, yw),
+        (xz, yz, one - r00 - r11 + r22, zw),
+        (xw, yw, zw, one + r00 + r11 + r22),
+    )
+    return torch.stack([torch.stack(row, -1) for row in rows], -2)
+
+
 class PoseGaussianBingham(Distribution):
     """N(p | mu, Sigma) * B(q | M, Z) over poses ``[..., 7]`` = (p xyz, q xyzw).
 

@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 
 from skillplan._validation import check_event_vector, check_positive_int, check_unit_quaternion
+from skillplan.tasks.arm_chain import ChainFactors, palm_jacobian, rotation_log
 from skillplan.tasks.arm_kinematics import NUM_JOINTS, KukaIiwa
 
 ROTATION_WEIGHT = 0.2
@@ -111,6 +112,66 @@ def levenberg_marquardt(
     return q
 
 
+def _weighted_error_fast(
+    factors: ChainFactors, R: Tensor, p: Tensor, target_pos: Tensor, target_rot: Tensor
+) -> Tensor:
+    e_rot = rotation_log(factors, torch.bmm(target_rot, R.mT))
+    return torch.cat((target_pos - p, ROTATION_WEIGHT * e_rot), -1)  # [S, 6]
+
+
+def levenberg_marquardt_fast(
+    robot: KukaIiwa,
+    q0: Tensor,
+    target_pos: Tensor,
+    target_rot: Tensor,
+    iterations: int = 100,
+    tol: float = 1e-7,
+) -> Tensor:
+    """:func:`levenberg_marquardt` in fewer tensor operations per iteration, ``[S, 7]``.
+
+    The same steps, acceptance and damping, the same values to rounding. IK batches
+    are small (the planner seeds from 6 modes), so an iteration costs about its
+    number of operations: FK, Jacobian and rotation error come from
+    :mod:`~skillplan.tasks.arm_chain`, and the targets still iterating are compacted
+    when one of them stops instead of gathered and scattered at every iteration.
+    """
+    factors = ChainFactors(robot)
+    q_all = robot.clamp(q0)
+    dtype, device = q_all.dtype, q_all.device
+    eye = torch.eye(6, dtype=dtype, device=device)
+    scale = torch.tensor([1.0, 1.0, 1.0, *(3 * [ROTATION_WEIGHT])], dtype=dtype, device=device)
+    ids = torch.arange(q_all.shape[0], device=device)  # rows of q_all still iterating
+    q, tp, tr = q_all, target_pos, target_rot
+    J, R, p = palm_jacobian(factors, q)
+    err = _weighted_error_fast(factors, R, p, tp, tr)
+    cost = err.square().sum(-1)
+    damping = torch.full_like(cost, 1e-2)
+    for _ in range(iterations):
+        # converged, or stalled (damping at its cap): drop from the batch
+        keep = (cost > tol) & (damping < _MAX_DAMPING)
+        if not bool(keep.all()):
+            q_all[ids] = q
+            ids, q, J, err, cost = ids[keep], q[keep], J[keep], err[keep], cost[keep]
+            damping, tp, tr = damping[keep], tp[keep], tr[keep]
+            if ids.numel() == 0:
+                break
+        Jw = J * scale[:, None]  # [A, 6, 7]
+        A = torch.bmm(Jw, Jw.mT) + damping[:, None, None] * eye
+        step = torch.bmm(Jw.mT, torch.linalg.solve(A, err.unsqueeze(-1))).squeeze(-1)  # [A, 7]
+        candidate = robot.clamp(q + step)
+        J_new, R_new, p_new = palm_jacobian(factors, candidate)
+        err_new = _weighted_error_fast(factors, R_new, p_new, tp, tr)
+        cost_new = err_new.square().sum(-1)
+        better = cost_new < cost
+        q = torch.where(better[:, None], candidate, q)
+        J = torch.where(better[:, None, None], J_new, J)
+        err = torch.where(better[:, None], err_new, err)
+        cost = torch.where(better, cost_new, cost)
+        damping = torch.where(better, damping / 3, damping * 4).clamp(1e-9, _MAX_DAMPING)
+    q_all[ids] = q
+    return q_all
+
+
 def solve_ik(
     robot: KukaIiwa,
     targets: Tensor,
@@ -120,6 +181,7 @@ def solve_ik(
     position_tol: float = 1e-3,
     angle_tol: float = 1e-2,
     first_seed: Tensor | None = None,
+    fast: bool = True,
 ) -> IKResult:
     """Up to ``restarts`` seeded LM attempts per palm target (paper Sec. 8.4).
 
@@ -132,6 +194,8 @@ def solve_ik(
         targets: palm poses ``[S, 7]`` (position, quaternion xyzw).
         generator: seeds the restarts.
         first_seed: optional ``[7]`` or ``[S, 7]`` seed of the first attempt.
+        fast: run :func:`levenberg_marquardt_fast` (``False``: the plain
+            :func:`levenberg_marquardt`; the same solutions to rounding).
 
     Returns:
         :class:`IKResult` over the ``S`` targets.
@@ -157,7 +221,8 @@ def solve_ik(
         )
         if attempt == 0 and first_seed is not None:
             seeds = first_seed.to(robot.dtype).expand(num, NUM_JOINTS)[todo]
-        q = levenberg_marquardt(robot, seeds, target_pos[todo], target_rot[todo], iterations)
+        lm = levenberg_marquardt_fast if fast else levenberg_marquardt
+        q = lm(robot, seeds, target_pos[todo], target_rot[todo], iterations)
         err = pose_errors(robot, q, target_pos[todo], target_rot[todo])
         ok = (err[:, 0] <= position_tol) & (err[:, 1] <= angle_tol) & robot.within_limits(q)
         # keep the attempt with the smaller scaled error when none succeeds

@@ -176,8 +176,15 @@ class KukaIiwa:
             T = self.chain.forward_kinematics_tensor(flat)[-1].clone()
             T[:, :3, 3] = T[:, :3, 3] + T[:, :3, :3] @ self.palm_offset
             return T
+        return _transform(*self._palm_frame(flat))
+
+    def _palm_frame(self, flat: Tensor) -> tuple[Tensor, Tensor]:
+        """Palm rotation ``[B, 3, 3]`` and position ``[B, 3]``."""
+        if self.fk == "pytorch_kinematics":
+            T = self._palm(flat)
+            return T[:, :3, :3], T[:, :3, 3]
         R, p = self.serial(flat, last=True)
-        return _transform(R, p + R @ self.palm_offset)
+        return R, p + R @ self.palm_offset
 
     def link_transforms(self, q: Tensor) -> Tensor:
         """World-from-link transforms of the 8 links and the palm, ``[..., 9, 4, 4]``."""
@@ -195,6 +202,13 @@ class KukaIiwa:
         """World-from-palm transform ``[..., 4, 4]`` (paper eq. 36, ``p = FK(q)``)."""
         flat, batch = self._flat(q)
         return self._palm(flat).reshape(*batch, 4, 4)
+
+    def palm_frame(self, q: Tensor) -> tuple[Tensor, Tensor]:
+        """Palm rotation ``[..., 3, 3]`` and position ``[..., 3]`` (:meth:`palm_transform`'s
+        blocks, without assembling the 4 x 4 matrix)."""
+        flat, batch = self._flat(q)
+        R, p = self._palm_frame(flat)
+        return R.reshape(*batch, 3, 3), p.reshape(*batch, 3)
 
     def palm_pose(self, q: Tensor) -> Tensor:
         """Palm pose ``[..., 7]`` of joint angles ``q [..., 7]``; the task's ``goal_map``."""

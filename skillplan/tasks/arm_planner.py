@@ -32,6 +32,7 @@ from skillplan.distributions import PoseMixture
 from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import Dynamics, GaussianBelief, UnscentedTransform
 from skillplan.solvers import MPPI, Plan
+from skillplan.tasks.arm_density import PalmGoalDensity
 from skillplan.tasks.arm_goal import Table
 from skillplan.tasks.arm_ik import solve_ik
 from skillplan.tasks.arm_kinematics import NUM_JOINTS, KukaIiwa
@@ -77,14 +78,28 @@ class PlannerSettings:
 
 
 def reach_problem(
-    robot: KukaIiwa, goal: PoseMixture, q0: Tensor, table: Table, settings: PlannerSettings
+    robot: KukaIiwa,
+    goal: PoseMixture,
+    q0: Tensor,
+    table: Table,
+    settings: PlannerSettings,
+    fast: bool = True,
 ) -> Problem:
-    """The reach as a :class:`Problem` (sigma-point cross-entropy to ``goal``)."""
+    """The reach as a :class:`Problem` (sigma-point cross-entropy to ``goal``).
+
+    Args:
+        fast: score the sigma points with :class:`PalmGoalDensity` and the palm height
+            with :meth:`KukaIiwa.palm_frame` (``False``: ``goal.log_prob`` of
+            ``robot.palm_pose`` and ``robot.palm_transform``, the plain path; same values
+            to rounding).
+    """
     eye = torch.eye(NUM_JOINTS, dtype=robot.dtype)
     belief = GaussianBelief.from_covariance(q0, settings.initial_joint_std**2 * eye)
     bound = torch.full((NUM_JOINTS,), settings.max_joint_step, dtype=robot.dtype)
 
     def palm_below_table(q: Tensor) -> Tensor:
+        if fast:
+            return (table.height - robot.palm_frame(q)[1][..., 2]).unsqueeze(-1)
         return (table.height - robot.palm_transform(q)[..., 2, 3]).unsqueeze(-1)
 
     return Problem(
@@ -97,6 +112,7 @@ def reach_problem(
         action_bounds=(-bound, bound),
         propagator=UnscentedTransform(settings.sigma_beta),
         loss_method="sigma_points",
+        goal_log_prob=PalmGoalDensity(robot, goal) if fast else None,
     )
 
 
@@ -110,17 +126,20 @@ def seed_sequences(
     settings: PlannerSettings,
     components: Tensor,
     generator: torch.Generator,
+    fast: bool = True,
 ) -> Tensor:
     """Zero sequence plus a straight-line sequence per chosen mode, ``[1 + k, T, 7]``.
 
     Args:
         components: ``[K]`` bool, the components whose modes seed.
+        fast: IK by :func:`~skillplan.tasks.arm_ik.levenberg_marquardt_fast`.
     """
     zero = torch.zeros(1, settings.horizon, NUM_JOINTS, dtype=robot.dtype)
     if not bool(components.any()):
         return zero
     modes = goal.components.mode[components]  # [k, 7]
-    ik = solve_ik(robot, modes, generator, restarts=settings.seed_ik_restarts, first_seed=q0)
+    restarts = settings.seed_ik_restarts
+    ik = solve_ik(robot, modes, generator, restarts=restarts, first_seed=q0, fast=fast)
     step = ((ik.q - q0) / settings.horizon).clamp(
         -settings.max_joint_step, settings.max_joint_step
     )  # [K, 7]
@@ -136,6 +155,7 @@ def plan_reach(
     settings: PlannerSettings,
     seed: int,
     components: Tensor | None = None,
+    fast: bool = True,
 ) -> tuple[Plan, int]:
     """Plan a reach to ``goal`` from ``q0 [7]``.
 
@@ -143,12 +163,14 @@ def plan_reach(
         components: ``[K]`` bool, the components the study found reachable:
             their modes seed MPPI under ``seeding="reachable"`` (``None``: all);
             ``"modes"`` seeds from every mode, ``"none"`` from none.
+        fast: the fused goal density and the fast IK (``False``: the plain paths, the
+            reference they match to rounding; :func:`reach_problem`, :func:`seed_sequences`).
 
     Returns:
         The best :class:`Plan` over the MPPI runs, and the component whose mode
         seeded it (``-1``: the zero sequence).
     """
-    problem = reach_problem(robot, goal, q0, table, settings)
+    problem = reach_problem(robot, goal, q0, table, settings, fast)
     solver = MPPI(
         num_samples=settings.num_samples,
         iterations=settings.iterations,
@@ -163,7 +185,7 @@ def plan_reach(
     elif settings.seeding == "modes" or components is None:
         components = torch.ones(k, dtype=torch.bool)
     generator = seeded_generator(seed)
-    starts = seed_sequences(robot, goal, q0, settings, components, generator)
+    starts = seed_sequences(robot, goal, q0, settings, components, generator, fast)
     with torch.no_grad():
         ev = problem.evaluate(problem.clip(starts))
     scores = ev.cost + solver.penalty * ev.constraints.clamp_min(0).sum(-1)

@@ -1,0 +1,115 @@
+"""The arm's fast paths against the plain ones they replace (same numbers to rounding)."""
+
+from __future__ import annotations
+
+import pytest
+import roma
+import torch
+
+from skillplan.distributions.pose import quaternion_outer
+from skillplan.tasks import arm
+from skillplan.tasks.arm_chain import ChainFactors, palm_jacobian, rotation_log
+from skillplan.tasks.arm_density import PalmGoalDensity
+from skillplan.tasks.arm_goal import Table, grasp_mixture, random_object_poses
+from skillplan.tasks.arm_ik import levenberg_marquardt, levenberg_marquardt_fast, solve_ik
+from skillplan.tasks.arm_kinematics import KukaIiwa
+from skillplan.tasks.arm_planner import plan_reach, reach_problem
+
+ROBOT = KukaIiwa()
+Q0 = torch.tensor(arm.START_CONFIG, dtype=torch.float64)
+
+
+def _configs(n: int, seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    span = ROBOT.upper - ROBOT.lower
+    return ROBOT.lower + span * torch.rand((n, 7), generator=g, dtype=torch.float64)
+
+
+def _goal(seed: int):
+    pos, quat, _ = random_object_poses(1, Table(), torch.Generator().manual_seed(seed))
+    return grasp_mixture().transformed(pos[0], quat[0])
+
+
+def test_quaternion_outer_is_four_q_q_transpose():
+    q = roma.random_unitquat(64, dtype=torch.float64)
+    expected = 4 * q.unsqueeze(-1) * q.unsqueeze(-2)
+    assert torch.allclose(quaternion_outer(roma.unitquat_to_rotmat(q)), expected, atol=1e-14)
+
+
+def test_palm_goal_density_matches_the_mixture_log_prob():
+    goal = _goal(3)
+    # near the goal (IK of goal samples, then jittered) and anywhere in the joint box
+    targets = goal.sample((40,))
+    near = solve_ik(ROBOT, targets, torch.Generator().manual_seed(0), restarts=3).q
+    near = near + 0.01 * torch.randn(near.shape, generator=torch.Generator().manual_seed(1))
+    q = torch.cat((near, _configs(200, seed=2))).reshape(4, 60, 7)  # batched like sigma points
+    plain = goal.log_prob(ROBOT.palm_pose(q).movedim(-2, 0)).movedim(0, -1)
+    fast = PalmGoalDensity(ROBOT, goal)(q)
+    assert fast.shape == plain.shape == (4, 60)
+    assert bool((plain[:, :10] > -50).any())  # some points score well: not only far tails
+    assert torch.allclose(fast, plain, rtol=1e-12, atol=1e-10)
+
+
+def test_chain_jacobian_and_rotation_log_match_the_plain_ones():
+    q = _configs(32, seed=4)
+    J, R, p = palm_jacobian(ChainFactors(ROBOT), q)
+    J_ref, T_ref = ROBOT.palm_jacobian(q)
+    assert torch.allclose(J, J_ref, atol=1e-14)
+    assert torch.allclose(R, T_ref[:, :3, :3], atol=1e-14)
+    assert torch.allclose(p, T_ref[:, :3, 3], atol=1e-14)
+    # every branch of the quaternion (largest of x, y, z, w), tiny angles and half turns
+    vecs = torch.cat(
+        (
+            roma.random_rotvec(256, dtype=torch.float64),
+            torch.tensor([[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0], [3.14159, 0.0, 0.0]]).double(),
+            torch.tensor([[0.0, -3.1415, 0.0], [0.0, 0.0, 3.14159265]]).double(),
+        )
+    )
+    rot = roma.rotvec_to_rotmat(vecs)
+    assert torch.allclose(
+        rotation_log(ChainFactors(ROBOT), rot), roma.rotmat_to_rotvec(rot), atol=1e-12
+    )
+
+
+def test_fast_levenberg_marquardt_follows_the_plain_iteration():
+    target = ROBOT.palm_transform(_configs(12, seed=5))
+    pos, rot = target[:, :3, 3].clone(), target[:, :3, :3]
+    pos[8:] += torch.tensor([2.0, 0.0, 0.0], dtype=torch.float64)  # out of reach
+    seeds = Q0.expand(12, 7).clone()
+    plain = levenberg_marquardt(ROBOT, seeds.clone(), pos, rot)
+    fast = levenberg_marquardt_fast(ROBOT, seeds.clone(), pos, rot)
+    assert torch.allclose(fast, plain, atol=1e-6)
+    targets = torch.cat((pos, roma.rotmat_to_unitquat(rot)), -1)
+    results = [
+        solve_ik(ROBOT, targets, torch.Generator().manual_seed(6), restarts=3, fast=fast)
+        for fast in (True, False)
+    ]
+    assert torch.equal(results[0].success, results[1].success)
+    assert torch.equal(results[0].attempts, results[1].attempts)
+    assert bool(results[0].success[:8].all()) and not bool(results[0].success[8:].any())
+    assert torch.allclose(results[0].q, results[1].q, atol=1e-6)
+
+
+def test_fast_reach_problem_scores_as_the_plain_one():
+    goal = _goal(7)
+    settings = arm.PlannerSettings()
+    fast, plain = (
+        reach_problem(ROBOT, goal, Q0, Table(), settings, fast=flag) for flag in (True, False)
+    )
+    g = torch.Generator().manual_seed(8)
+    actions = fast.clip(0.1 * torch.randn((64, settings.horizon, 7), generator=g).double())
+    with torch.no_grad():
+        a, b = fast.evaluate(actions), plain.evaluate(actions)
+    assert torch.allclose(a.cost, b.cost, rtol=1e-12, atol=1e-10)
+    assert torch.allclose(a.constraints, b.constraints, atol=1e-14)
+
+
+def test_fast_plan_is_the_plain_plan():
+    goal = _goal(9)
+    settings = arm.PlannerSettings(iterations=6, num_samples=128)
+    (plan, k), (ref, k_ref) = (
+        plan_reach(ROBOT, goal, Q0, Table(), settings, seed=3, fast=flag) for flag in (True, False)
+    )
+    assert k == k_ref
+    assert plan.cost == pytest.approx(ref.cost, rel=1e-10)
+    assert torch.allclose(plan.actions, ref.actions, atol=1e-9)
