@@ -7,16 +7,12 @@ load changes hit both alike, and reported as medians.
 
 from __future__ import annotations
 
-import os
-import statistics
-import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
 import torch
 from torch import Tensor
 
-from skillplan._validation import check_positive_int
 from skillplan.distributions import Gaussian
 from skillplan.planning import Problem
 from skillplan.propagation import (
@@ -29,6 +25,7 @@ from skillplan.propagation import (
 )
 from skillplan.propagators import BATCH_LAST_MIN
 from skillplan.solvers import MPPI
+from skillplan.timing import interleaved, load_average, median_times
 
 
 class DragPointMass(Dynamics):
@@ -60,37 +57,6 @@ class DragPointMass(Dynamics):
         if key not in self._noise:
             self._noise[key] = self.noise * torch.eye(6, dtype=x.dtype, device=x.device)
         return self._noise[key].expand(*x.shape, 6)
-
-
-def interleaved(fns: Mapping[str, Callable[[], Any]], repeats: int) -> dict[str, dict[str, Any]]:
-    """Call each function ``repeats`` times, alternating between them.
-
-    Returns:
-        Per name: ``median_s``, every wall time ``times_s``, and the last call's
-        ``result``.
-    """
-    check_positive_int("repeats", repeats)
-    times: dict[str, list[float]] = {name: [] for name in fns}
-    results: dict[str, Any] = {}
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            start = time.perf_counter()
-            results[name] = fn()
-            times[name].append(time.perf_counter() - start)
-    return {
-        name: {"median_s": statistics.median(t), "times_s": t, "result": results[name]}
-        for name, t in times.items()
-    }
-
-
-def median_times(fns: Mapping[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
-    """Median wall time of each function over :func:`interleaved` calls."""
-    return {name: run["median_s"] for name, run in interleaved(fns, repeats).items()}
-
-
-def load_average() -> list[float]:
-    """The 1/5/15-minute load averages: timings on a shared machine need them."""
-    return [round(x, 2) for x in os.getloadavg()]
 
 
 def bench_unscented_rollout(

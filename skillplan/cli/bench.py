@@ -53,8 +53,8 @@ def plan(
     """
     import torch
 
-    from skillplan.bench import load_average
     from skillplan.tasks import TASKS, get_task
+    from skillplan.timing import load_average
 
     check_outputs({"--json": json_path})
     seed_everything(seed)

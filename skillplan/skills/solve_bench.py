@@ -13,9 +13,9 @@ from typing import Any
 
 import torch
 
-from skillplan.bench import median_times
 from skillplan.skills.planner import PlannerConfig
 from skillplan.skills.solve import DEFAULT_MODEL, prepare
+from skillplan.timing import median_times
 
 __all__ = ["bench_solve"]
 

@@ -42,13 +42,13 @@ from torch import Tensor
 from torch.distributions import Distribution
 from tqdm import tqdm
 
-from skillplan.bench import interleaved
 from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import BeliefTrajectory, GaussianBelief, UnscentedTransform
 from skillplan.solvers import GradientSolver, Plan
 from skillplan.tasks.dubins_config import Config
 from skillplan.tasks.dubins_goals import assess, classifier_samples, gmm_modes, make_goal
 from skillplan.tasks.dubins_map import DubinsCar, DubinsWorld, follow_route, signed_distance
+from skillplan.timing import interleaved
 
 __all__ = [
     "Config",

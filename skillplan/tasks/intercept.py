@@ -81,10 +81,10 @@ import torch
 from tqdm import tqdm
 
 from skillplan.backend import check_backend, fan_out
-from skillplan.bench import interleaved
 from skillplan.devices import check_recording, on_device
 from skillplan.tasks.intercept_config import Config, obstacle_violation
 from skillplan.tasks.intercept_loop import Episode, simulate
+from skillplan.timing import interleaved
 
 __all__ = ["Config", "Episode", "benchmark", "run", "simulate", "study", "summarize"]
 
