@@ -123,7 +123,7 @@ def bench_collect(
             "1 .. --workers workers, interleaved."
         ),
     ] = "local",
-    repeats: Annotated[int, typer.Option(help="Rounds of the --backend ray comparison.")] = 3,
+    repeats: Annotated[int, typer.Option(help="Interleaved rounds of the comparison.")] = 3,
     reduced: Annotated[
         bool, reduced_option("At most 100 pushes and one round (a smoke test)")
     ] = False,
@@ -148,5 +148,5 @@ def bench_collect(
     if check_backend(backend) == "ray":
         report = benchmark_backends(pushes, workers, repeats, pusher, seed)
     else:
-        report = benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed)
+        report = benchmark(pushes, workers, pusher, seed, repeats)
     emit(report, json_path, summaries.timings(report))

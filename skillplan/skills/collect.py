@@ -20,10 +20,13 @@ written to it.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import json
 import os
 import platform
+import statistics
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -297,6 +300,7 @@ def collect(
     progress: bool = False,
     backend: str = "local",
     address: str | None = None,
+    fast: bool = True,
 ) -> dict[str, Any]:
     """Collect (or resume) a push dataset into ``out``; returns the JSON report.
 
@@ -315,6 +319,8 @@ def collect(
         progress: show a tqdm bar.
         backend: ``local`` (processes of this machine) or ``ray``.
         address: a running Ray cluster to join (``backend="ray"`` only).
+        fast: the fast no-op sampler (``False``: the plain one, the same rows bit for
+            bit; :func:`~skillplan.skills.simulate.simulate_pushes`).
 
     Returns:
         Report with ``pushes``, ``pushes_per_s`` (pushes simulated by this run per
@@ -348,7 +354,7 @@ def collect(
     start = time.perf_counter()
     with _workers(backend, workers, address, bool(todo)) as workers:
         started = time.perf_counter()
-        _simulate_into(root, spec, fp, done, todo, workers, backend, progress)
+        _simulate_into(root, spec, fp, done, todo, workers, backend, progress, fast)
     elapsed = time.perf_counter() - started
     summary = verify_dataset(root)
     return {
@@ -390,6 +396,7 @@ def _simulate_into(
     workers: int,
     backend: str,
     progress: bool,
+    fast: bool,
 ) -> None:
     """Simulate shards ``todo``, writing each (then the manifest) as it arrives."""
     from tqdm import tqdm
@@ -398,7 +405,7 @@ def _simulate_into(
     with tqdm(
         total=spec.pushes, initial=spec.pushes - computed, unit="push", disable=not progress
     ) as bar:
-        jobs = [spec.job(k) for k in todo]
+        jobs = [dataclasses.replace(spec.job(k), fast=fast) for k in todo]
         for k, cols in run_jobs(spec.scene, jobs, min(workers, max(len(todo), 1)), backend):
             done[k] = _write_shard(root, k, cols, fp)
             atomic_write_json(root / MANIFEST, _manifest(spec, fp, done))
@@ -441,63 +448,109 @@ def _cpu_seconds() -> float | None:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def benchmark(
-    pushes: int = 2000, workers: int = 2, pusher: str = "ee", seed: int = 0
-) -> dict[str, Any]:
-    """Collector throughput against a raw simulation of the same pushes.
+COLLECTORS = {"collector": True, "collector, plain no-ops (old)": False}
+"""The benchmark's collector runs and their ``fast`` setting (:func:`collect`)."""
 
-    The raw run simulates the same push seeds split over ``workers`` processes
-    (each building its scene, as collector workers do) without no-op augmentation,
-    rows or files; the collector run writes the full dataset to a temporary
-    directory. Wall-clock rates depend on other load on the machine (reported as
-    ``load_average``); the CPU-time rates ``*_per_cpu_core_s`` (pushes per CPU
-    second, times ``workers``: the rate on ``workers`` otherwise idle cores) do not.
+
+def benchmark(
+    pushes: int = 2000, workers: int = 2, pusher: str = "ee", seed: int = 0, repeats: int = 3
+) -> dict[str, Any]:
+    """Collector throughput against a raw simulation of the same pushes, interleaved.
+
+    Each of ``repeats`` rounds runs, one after another, the raw simulation (the same
+    push seeds split evenly over ``workers`` processes, each building its scene as a
+    collector worker does; no no-ops, rows or files) and every :data:`COLLECTORS`
+    run (``workers`` workers writing the full dataset to a fresh temporary
+    directory; its rate counts the simulation, from starting the workers to the last
+    shard written); the order rotates between rounds. Rates are medians over the
+    rounds, ``ratio`` the collector's median over the raw median (``ratios``: also
+    per round, against that round's raw run). Wall-clock rates depend on other load
+    (``load_average``); the CPU-time rates ``*_per_cpu_core_s`` (pushes per CPU
+    second, times ``workers``: the rate on ``workers`` otherwise idle cores) less so.
 
     Returns:
-        ``raw_pushes_per_s``, ``pushes_per_s`` (collector), ``ratio``, their CPU-time
-        counterparts, the setting and ``seed``.
+        ``raw_pushes_per_s``, ``pushes_per_s`` (collector), ``ratio``, per-run
+        ``runs`` (rates and CPU rates per round), the setting and ``seed``.
     """
-    import multiprocessing as mp
     import tempfile
-    from concurrent.futures import ProcessPoolExecutor
 
-    spec = CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))
+    check_positive_int("repeats", repeats)
     workers = check_positive_int("workers", workers)
+    spec = CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))
     seeds = [push_seed(seed, i) for i in range(pushes)]
-    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    cpu0, start = _cpu_seconds(), time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context(method)) as pool:
-        parts = [seeds[w::workers] for w in range(workers)]
-        done = sum(pool.map(simulate_bare, [spec.scene] * workers, parts))
-    raw = done / (time.perf_counter() - start)
-    cpu1 = _cpu_seconds()
-    with tempfile.TemporaryDirectory() as tmp:
-        report = collect(Path(tmp) / "dataset", spec, workers=workers)
-    cpu2 = _cpu_seconds()
-    out: dict[str, Any] = {
+    fingerprint(spec)  # loads the object's geometry here, so every run's workers inherit it
+
+    def raw() -> float:
+        return _raw_rate(spec.scene, seeds, workers)
+
+    def collector(fast: bool) -> float:
+        with tempfile.TemporaryDirectory() as tmp:
+            report = collect(Path(tmp) / "dataset", spec, workers=workers, fast=fast)
+        return report["pushes_per_s"]
+
+    runs = {"raw": raw} | {
+        name: functools.partial(collector, fast) for name, fast in COLLECTORS.items()
+    }
+    rates: dict[str, list[float]] = {name: [] for name in runs}
+    cpu_rates: dict[str, list[float]] = {name: [] for name in runs}
+    load_before = os.getloadavg() if hasattr(os, "getloadavg") else None
+    names = list(runs)
+    for round_ in range(repeats):
+        for name in names[round_ % len(names) :] + names[: round_ % len(names)]:
+            cpu0 = _cpu_seconds()
+            rates[name].append(runs[name]())
+            cpu1 = _cpu_seconds()
+            if cpu0 is not None and cpu1 is not None:
+                cpu_rates[name].append(pushes * workers / (cpu1 - cpu0))
+    median = {name: statistics.median(v) for name, v in rates.items()}
+    raw_rate, rate = median["raw"], median["collector"]
+    return {
         "pushes": pushes,
         "workers": workers,
         "pusher": pusher,
-        "raw_pushes_per_s": raw,
-        "pushes_per_s": report["pushes_per_s"],
-        "ratio": report["pushes_per_s"] / raw,
-        "simulated_fraction": report["simulated_fraction"],
+        "repeats": repeats,
+        "raw_pushes_per_s": raw_rate,
+        "pushes_per_s": rate,
+        "ratio": rate / raw_rate,
+        "ratios": {
+            name: {
+                "of_medians": median[name] / raw_rate,
+                "per_round": [c / r for c, r in zip(rates[name], rates["raw"], strict=True)],
+            }
+            for name in COLLECTORS
+        },
+        "runs": {
+            name: {
+                "pushes_per_s": median[name],
+                "all": rates[name],
+                **(
+                    {"pushes_per_cpu_core_s": statistics.median(cpu_rates[name])}
+                    if cpu_rates[name]
+                    else {}
+                ),
+            }
+            for name in runs
+        },
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "load_average": {
             "before": load_before,
-            "after": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+            "after": os.getloadavg() if hasattr(os, "getloadavg") else None,
         },
         "seed": seed,
     }
-    if cpu0 is not None and cpu1 is not None and cpu2 is not None:
-        raw_cpu = pushes * workers / (cpu1 - cpu0)
-        collect_cpu = pushes * workers / (cpu2 - cpu1)
-        out |= {
-            "raw_pushes_per_cpu_core_s": raw_cpu,
-            "pushes_per_cpu_core_s": collect_cpu,
-            "cpu_ratio": collect_cpu / raw_cpu,
-        }
-    return out
+
+
+def _raw_rate(config: SceneConfig, seeds: list[int], workers: int) -> float:
+    """Pushes per second of :func:`simulate_bare` over ``seeds`` in ``workers`` processes."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    start = time.perf_counter()
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context(method)) as pool:
+        parts = [seeds[w::workers] for w in range(workers)]
+        done = sum(pool.map(simulate_bare, [config] * workers, parts))
+    return done / (time.perf_counter() - start)
 
 
 def benchmark_backends(

@@ -18,11 +18,11 @@ import fcl
 import numpy as np
 from numpy.typing import NDArray
 
-from skillplan.skills._poses import quat_to_matrix
+from skillplan.skills._poses import ee_quaternion, quat_to_matrix
 from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.sampling import PushSample, PushSampling, draw_noop_candidate, object_frame_at
 
-__all__ = ["NoopPush", "SweptVolumeCheck", "sample_noops"]
+__all__ = ["NoopPush", "SweptVolumeCheck", "sample_noops", "sample_noops_fast"]
 
 
 class SweptVolumeCheck:
@@ -128,6 +128,71 @@ def sample_noops(
         start, end, quat, height = draw_noop_candidate(rng, frame, sampling, pusher_radius, near)
         if not check.hits_local(rot_t @ (start - pose[:3]), rot_t @ (end - pose[:3])):
             out.append(NoopPush(start, end, quat, height))
+    if len(out) == count:
+        return out
+    raise RuntimeError(f"found only {len(out)} of {count} no-op pushes in {max_tries} draws")
+
+
+def sample_noops_fast(
+    sample: PushSample,
+    count: int,
+    geometry: ObjectGeometry,
+    sampling: PushSampling,
+    check: SweptVolumeCheck,
+    pusher_radius: float,
+    *,
+    max_tries: int = 1000,
+    block: int = 16,
+) -> list[NoopPush]:
+    """:func:`sample_noops` in fewer NumPy calls: the same no-ops, bit for bit.
+
+    Every candidate of :func:`~skillplan.skills.sampling.draw_noop_candidate` takes
+    five uniforms (near: yaw, height, offset, clearance, travel; wide: yaw, radius,
+    angle, height, travel), here drawn ``block`` candidates at a time (the generator
+    is the push's own, so drawing ahead changes no value) and mapped to their
+    ranges by the same arithmetic as ``Generator.uniform``; the direction's sine and
+    cosine are computed once per candidate, constants once per push, and the
+    end-effector quaternion only for accepted candidates.
+    """
+    rng = np.random.default_rng([sample.seed, 1])
+    pose = sample.initial_pose
+    frame = object_frame_at(geometry, pose)
+    rot_t = quat_to_matrix(pose[3:]).T
+    s, r = sampling, pusher_radius
+    rel, center, origin = frame.rel, frame.center, pose[:3]
+    span = np.deg2rad(s.direction_range_deg)
+    low = r + s.height_margin
+    high = max(low, s.height_overshoot * frame.top)
+    (c0, c1), (t0, t1) = s.clearance, s.travel
+    out: list[NoopPush] = []
+    tries = 0
+    while len(out) < count and tries < max_tries:
+        for u in rng.random((min(block, max_tries - tries), 5)).tolist():
+            tries += 1
+            yaw = (-1.0 + 2.0 * u[0]) * span
+            sin, cos = np.sin(yaw), np.cos(yaw)
+            along = np.array([cos, sin, 0.0])
+            if len(out) % 2 == 0:  # near: the nominal push distribution
+                height = low + (high - low) * u[1] ** s.height_power
+                across = np.array([-sin, cos, 0.0])
+                half_width = float(np.abs(rel @ across).max()) + r
+                offset = (-1.0 + 2.0 * u[2]) * s.lateral_overshoot * half_width
+                clearance, travel = c0 + (c1 - c0) * u[3], t0 + (t1 - t0) * u[4]
+                back = float((-(rel @ along)).max())
+                start = center + (-(back + r + clearance)) * along + offset * across
+                start[2] = height
+                end = start + (clearance + travel) * along
+            else:  # wide: anywhere within noop_radius of the object
+                radius = s.noop_radius * np.sqrt(u[1])
+                angle = -np.pi + (np.pi - -np.pi) * u[2]
+                height = low + (s.noop_height - low) * u[3]
+                start = center + radius * np.array([np.cos(angle), np.sin(angle), 0.0])
+                start[2] = height
+                end = start + (t0 + (t1 - t0) * u[4]) * along
+            if not check.hits_local(rot_t @ (start - origin), rot_t @ (end - origin)):
+                out.append(NoopPush(start, end, ee_quaternion(yaw), float(height)))
+                if len(out) == count:
+                    return out
     if len(out) == count:
         return out
     raise RuntimeError(f"found only {len(out)} of {count} no-op pushes in {max_tries} draws")

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from skillplan.backend import MAX_RETRIES, WorkerLostError, ray_map
 from skillplan.skills._poses import to_object_frame_batch
 from skillplan.skills.dataset import COLUMNS, DatasetError, read_manifest, read_shard
-from skillplan.skills.noop import sample_noops
+from skillplan.skills.noop import sample_noops, sample_noops_fast
 from skillplan.skills.sampling import sample_push
 from skillplan.skills.scene import PushScene, SceneConfig, dataset_scene
 
@@ -49,7 +49,11 @@ begun with older code is refused rather than resumed with different rows."""
 
 
 def simulate_pushes(
-    scene: PushScene, indices: Sequence[int], seeds: Sequence[int], noops: int
+    scene: PushScene,
+    indices: Sequence[int],
+    seeds: Sequence[int],
+    noops: int,
+    fast: bool = True,
 ) -> dict[str, NDArray]:
     """Dataset rows for the given pushes: each simulated push, then its no-op rows.
 
@@ -58,6 +62,8 @@ def simulate_pushes(
         indices: push indices (recorded in the rows).
         seeds: the pushes' seeds (``push_seed(dataset_seed, index)`` in a dataset).
         noops: no-op rows per push.
+        fast: no-ops by :func:`~skillplan.skills.noop.sample_noops_fast` (``False``:
+            the plain :func:`~skillplan.skills.noop.sample_noops`; the same rows).
 
     Returns:
         Columns of :data:`~skillplan.skills.dataset.COLUMNS`, ``len(indices) * (1 + noops)`` rows.
@@ -88,7 +94,8 @@ def simulate_pushes(
         cols["settled"][r] = result.settled
         cols["sim_steps"][r] = result.steps
         cols["tracking_error"][r] = result.tracking_error
-        pushes = sample_noops(sample, noops, geometry, cfg.sampling, scene.swept, cfg.pusher_radius)
+        draw = sample_noops_fast if fast else sample_noops
+        pushes = draw(sample, noops, geometry, cfg.sampling, scene.swept, cfg.pusher_radius)
         for v, push in enumerate(pushes, 1):
             start[r + v], end[r + v], quat[r + v] = push.start, push.end, push.quaternion
             cols["push_height"][r + v] = push.height
@@ -115,12 +122,14 @@ def simulate_bare(config: SceneConfig, seeds: Sequence[int]) -> int:
 
 @dataclass(frozen=True)
 class Job:
-    """A batch of pushes for one worker call: a shard of a dataset."""
+    """A batch of pushes for one worker call: a shard of a dataset (``fast``: see
+    :func:`simulate_pushes`)."""
 
     key: int
     indices: tuple[int, ...]
     seeds: tuple[int, ...]
     noops: int
+    fast: bool = True
 
 
 _WORKER: dict[str, Any] = {}
@@ -143,7 +152,7 @@ def _init_worker(config: SceneConfig, parent: int) -> None:
 
 
 def _run_job(job: Job) -> tuple[int, dict[str, NDArray]]:
-    return job.key, simulate_pushes(_WORKER["scene"], job.indices, job.seeds, job.noops)
+    return job.key, simulate_pushes(_WORKER["scene"], job.indices, job.seeds, job.noops, job.fast)
 
 
 def simulate_job(config: SceneConfig, job: Job) -> tuple[int, dict[str, NDArray]]:
@@ -174,7 +183,7 @@ def run_jobs(
     if workers == 1:
         with PushScene(config) as scene:
             for job in jobs:
-                yield job.key, simulate_pushes(scene, job.indices, job.seeds, job.noops)
+                yield job.key, simulate_pushes(scene, job.indices, job.seeds, job.noops, job.fast)
         return
     todo = {job.key: job for job in jobs}
     for _ in range(MAX_RETRIES + 1):

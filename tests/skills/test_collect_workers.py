@@ -31,8 +31,8 @@ def dying_simulation(marker_dir: Path, deaths: int):
     (a marker file per death, created atomically: each death happens exactly once)."""
     real = simulate.simulate_pushes
 
-    def simulate_pushes(scene, indices, seeds, noops):
-        rows = real(scene, indices[:1], seeds[:1], noops)  # part of the shard done
+    def simulate_pushes(scene, indices, seeds, noops, *rest):
+        rows = real(scene, indices[:1], seeds[:1], noops, *rest)  # part of the shard done
         for death in range(deaths):
             try:
                 os.close(os.open(marker_dir / f"death-{death}", os.O_CREAT | os.O_EXCL))
@@ -40,7 +40,7 @@ def dying_simulation(marker_dir: Path, deaths: int):
                 continue
             os.kill(os.getpid(), signal.SIGKILL)
         del rows
-        return real(scene, indices, seeds, noops)
+        return real(scene, indices, seeds, noops, *rest)
 
     return simulate_pushes
 
