@@ -62,7 +62,7 @@ from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.objects import load_mesh, write_exact_obj, write_object_toml
 from skillplan.skills.sampling import push_seed
 from skillplan.skills.scene import SceneConfig
-from skillplan.skills.simulate import GENERATOR, Job, run_jobs, simulate_bare
+from skillplan.skills.simulate import GENERATOR, Job, run_bare, run_jobs
 
 __all__ = ["CollectSpec", "benchmark", "benchmark_backends", "collect", "fingerprint"]
 
@@ -457,16 +457,17 @@ def benchmark(
 ) -> dict[str, Any]:
     """Collector throughput against a raw simulation of the same pushes, interleaved.
 
-    Each of ``repeats`` rounds runs, one after another, the raw simulation (the same
-    push seeds split evenly over ``workers`` processes, each building its scene as a
-    collector worker does; no no-ops, rows or files) and every :data:`COLLECTORS`
-    run (``workers`` workers writing the full dataset to a fresh temporary
-    directory; its rate counts the simulation, from starting the workers to the last
-    shard written); the order rotates between rounds. Rates are medians over the
-    rounds, ``ratio`` the collector's median over the raw median (``ratios``: also
-    per round, against that round's raw run). Wall-clock rates depend on other load
-    (``load_average``); the CPU-time rates ``*_per_cpu_core_s`` (pushes per CPU
-    second, times ``workers``: the rate on ``workers`` otherwise idle cores) less so.
+    Each of ``repeats`` rounds runs, one after another, the raw simulation
+    (:func:`~skillplan.skills.simulate.run_bare`: the same pushes in the same shards
+    over the same ``workers`` processes as the collector, each building its scene
+    once; no no-ops, rows or files) and every :data:`COLLECTORS` run (writing the full
+    dataset to a fresh temporary directory; its rate counts the simulation, from
+    starting the workers to the last shard written); the order rotates between
+    rounds. Rates are medians over the rounds, ``ratio`` the collector's median over
+    the raw median (``ratios``: also per round, against that round's raw run, and of
+    the CPU-time rates). Wall-clock rates depend on other load (``load_average``);
+    the CPU-time rates ``*_per_cpu_core_s`` (pushes per CPU second, times
+    ``workers``: the rate on ``workers`` otherwise idle cores) less so.
 
     Returns:
         ``raw_pushes_per_s``, ``pushes_per_s`` (collector), ``ratio``, per-run
@@ -477,11 +478,10 @@ def benchmark(
     check_positive_int("repeats", repeats)
     workers = check_positive_int("workers", workers)
     spec = CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))
-    seeds = [push_seed(seed, i) for i in range(pushes)]
     fingerprint(spec)  # loads the object's geometry here, so every run's workers inherit it
 
     def raw() -> float:
-        return _raw_rate(spec.scene, seeds, workers)
+        return _raw_rate(spec, workers)
 
     def collector(fast: bool) -> float:
         with tempfile.TemporaryDirectory() as tmp:
@@ -503,6 +503,7 @@ def benchmark(
             if cpu0 is not None and cpu1 is not None:
                 cpu_rates[name].append(pushes * workers / (cpu1 - cpu0))
     median = {name: statistics.median(v) for name, v in rates.items()}
+    cpu_median = {name: statistics.median(v) for name, v in cpu_rates.items() if v}
     raw_rate, rate = median["raw"], median["collector"]
     return {
         "pushes": pushes,
@@ -516,6 +517,7 @@ def benchmark(
             name: {
                 "of_medians": median[name] / raw_rate,
                 "per_round": [c / r for c, r in zip(rates[name], rates["raw"], strict=True)],
+                **({"cpu_of_medians": cpu_median[name] / cpu_median["raw"]} if cpu_median else {}),
             }
             for name in COLLECTORS
         },
@@ -524,7 +526,10 @@ def benchmark(
                 "pushes_per_s": median[name],
                 "all": rates[name],
                 **(
-                    {"pushes_per_cpu_core_s": statistics.median(cpu_rates[name])}
+                    {
+                        "pushes_per_cpu_core_s": statistics.median(cpu_rates[name]),
+                        "cpu_all": cpu_rates[name],
+                    }
                     if cpu_rates[name]
                     else {}
                 ),
@@ -540,16 +545,13 @@ def benchmark(
     }
 
 
-def _raw_rate(config: SceneConfig, seeds: list[int], workers: int) -> float:
-    """Pushes per second of :func:`simulate_bare` over ``seeds`` in ``workers`` processes."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+def _raw_rate(spec: CollectSpec, workers: int) -> float:
+    """Pushes per second of :func:`run_bare` over the spec's shards with ``workers``."""
+    groups = [
+        [push_seed(spec.seed, i) for i in spec.shard_range(k)] for k in range(spec.num_shards)
+    ]
     start = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context(method)) as pool:
-        parts = [seeds[w::workers] for w in range(workers)]
-        done = sum(pool.map(simulate_bare, [config] * workers, parts))
+    done = run_bare(spec.scene, groups, min(workers, spec.num_shards))
     return done / (time.perf_counter() - start)
 
 

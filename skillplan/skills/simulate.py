@@ -36,8 +36,8 @@ __all__ = [
     "GENERATOR",
     "Job",
     "replay",
+    "run_bare",
     "run_jobs",
-    "simulate_bare",
     "simulate_job",
     "simulate_pushes",
 ]
@@ -108,18 +108,6 @@ def simulate_pushes(
     return cols
 
 
-def simulate_bare(config: SceneConfig, seeds: Sequence[int]) -> int:
-    """Simulate pushes and nothing else (no no-ops, no rows): the raw simulation rate.
-
-    Builds its own scene (as a collector worker does) and returns the number of
-    pushes simulated; the benchmark of ``skillplan bench collect`` times it.
-    """
-    with PushScene(config) as scene:
-        for seed in seeds:
-            scene.execute(sample_push(seed, scene.geometry, config.sampling, config.pusher_radius))
-    return len(seeds)
-
-
 @dataclass(frozen=True)
 class Job:
     """A batch of pushes for one worker call: a shard of a dataset (``fast``: see
@@ -163,6 +151,39 @@ def simulate_job(config: SceneConfig, job: Job) -> tuple[int, dict[str, NDArray]
             _WORKER["scene"].close()
         _WORKER["scene"], _WORKER["config"] = PushScene(config), config
     return _run_job(job)
+
+
+def _bare(scene: PushScene, seeds: Sequence[int]) -> int:
+    cfg = scene.config
+    for seed in seeds:
+        scene.execute(sample_push(seed, scene.geometry, cfg.sampling, cfg.pusher_radius))
+    return len(seeds)
+
+
+def _run_bare(seeds: Sequence[int]) -> int:
+    return _bare(_WORKER["scene"], seeds)
+
+
+def run_bare(config: SceneConfig, groups: Sequence[Sequence[int]], workers: int) -> int:
+    """Simulate pushes and nothing else (no no-ops, rows or files): the raw simulation.
+
+    The groups of push seeds (a dataset's shards) are spread as :func:`run_jobs`
+    spreads jobs: in this process for ``workers == 1``, else one task per group in a
+    pool of ``workers`` processes, each building its scene once. Returns the number
+    of pushes simulated; ``skillplan bench collect`` times it.
+    """
+    if workers == 1:
+        with PushScene(config) as scene:
+            return sum(_bare(scene, seeds) for seeds in groups)
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context(method),
+        initializer=_init_worker,
+        initargs=(config, os.getpid()),
+    ) as pool:
+        futures = [pool.submit(_run_bare, tuple(seeds)) for seeds in groups]
+        return sum(future.result() for future in as_completed(futures))
 
 
 def run_jobs(
