@@ -97,3 +97,55 @@ def rotation_log(factors: ChainFactors, R: Tensor) -> Tensor:
     norm = v.norm(dim=-1, keepdim=True)
     scale = torch.atan2(norm, w.abs()).div_(norm.clamp_min_(1e-300))
     return v * torch.where(w > 0, scale, -scale).mul_(2)
+
+
+class BatchLastFK:
+    """Palm frames of many joint configurations, the batch innermost in memory.
+
+    Frame ``f`` is ``R_f = R_{f-1} S_f Rz(q)``, ``p_f = p_{f-1} + R_{f-1} o_f``; with
+    ``R [3, 3, N]``, one matrix product ``[S_f | o_f]^T R_{f-1}`` per frame gives
+    ``R_{f-1} S_f`` and ``R_{f-1} o_f`` over contiguous rows of ``N``, and the joint
+    turn mixes two of its columns; every result goes into buffers kept per ``N``.
+    The palm offset is a last fixed frame. :meth:`KukaIiwa.palm_frame`'s values to
+    rounding, laid out for :class:`~skillplan.tasks.arm_density.PalmGoalDensity`.
+    """
+
+    def __init__(self, robot: KukaIiwa) -> None:
+        chain = robot.serial
+        eye = torch.eye(3, dtype=robot.dtype, device=robot.device)
+        rotations = [*chain.rotations, eye]
+        offsets = [*chain.offsets, robot.palm_offset]
+        self.factors = [
+            torch.cat((S, o.unsqueeze(-1)), -1).mT.contiguous()  # [4, 3]
+            for S, o in zip(rotations, offsets, strict=True)
+        ]
+        self.joint = [j if r else None for j, r in zip(chain.joint, chain.revolute, strict=True)]
+        self.joint.append(None)
+        self.eye = eye.unsqueeze(-1)  # [3, 3, 1]
+        self._buffers: dict[int, tuple[Tensor, ...]] = {}
+
+    def __call__(self, q: Tensor) -> tuple[Tensor, Tensor]:
+        """Palm rotations ``[3, 3, N]`` and positions ``[3, N]`` of ``q [N, 7]`` (views of
+        buffers that the next call of the same ``N`` overwrites)."""
+        N = q.shape[0]
+        if N not in self._buffers:
+            new = q.new_empty
+            self._buffers[N] = (new(7, N), new(7, N), new(3, 4, N), new(3, 3, N), new(3, N))
+        cos, sin, X, R, p = self._buffers[N]
+        torch.cos(q.mT, out=cos)
+        torch.sin(q.mT, out=sin)
+        for f, (G, j) in enumerate(zip(self.factors, self.joint, strict=True)):
+            # [3, 4, N]: R_{f-1} S_f and R_{f-1} o_f (frame 0 starts from the identity)
+            M = torch.matmul(G, self.eye).expand(3, 4, N) if f == 0 else torch.matmul(G, R, out=X)
+            if f == 0:
+                p.copy_(M[:, 3])
+            else:
+                p.add_(M[:, 3])
+            if j is None:
+                R.copy_(M[:, :3])
+            else:
+                c, s = cos[j], sin[j]
+                torch.mul(M[:, 0], c, out=R[:, 0]).addcmul_(M[:, 1], s)
+                torch.mul(M[:, 1], c, out=R[:, 1]).addcmul_(M[:, 0], s, value=-1)
+                R[:, 2].copy_(M[:, 2])
+        return R, p

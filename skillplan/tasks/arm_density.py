@@ -22,9 +22,11 @@ import math
 import torch
 from torch import Tensor
 
+from skillplan._validation import check_event_vector
 from skillplan.distributions import PoseMixture
 from skillplan.distributions.pose import quaternion_outer
-from skillplan.tasks.arm_kinematics import KukaIiwa
+from skillplan.tasks.arm_chain import BatchLastFK
+from skillplan.tasks.arm_kinematics import NUM_JOINTS, KukaIiwa
 
 
 class PalmGoalDensity:
@@ -32,7 +34,9 @@ class PalmGoalDensity:
 
     The goal's constants are folded once, here: per component ``k``, the rows of
     ``L_k^-1`` (``[3K, 3]``) with ``L_k^-1 mu_k``, the Bingham exponent's coefficients
-    ``C [9, K]`` on the row-major entries of ``R`` and every constant term ``b [K]``.
+    ``C [K, 9]`` on the row-major entries of ``R`` and every constant term ``b [K]``;
+    FK is :class:`~skillplan.tasks.arm_chain.BatchLastFK`, so every product and
+    reduction runs over contiguous rows of the ``N`` configurations.
 
     Args:
         robot: the arm (its serial-chain FK and palm offset).
@@ -42,19 +46,19 @@ class PalmGoalDensity:
     def __init__(self, robot: KukaIiwa, goal: PoseMixture) -> None:
         if not isinstance(goal, PoseMixture) or goal.batch_shape != ():
             raise ValueError("PalmGoalDensity needs an unbatched PoseMixture goal")
-        self.robot = robot
+        self.robot, self.fk = robot, BatchLastFK(robot)
         comps, dtype, device = goal.components, robot.dtype, robot.device
         gauss, bingham = comps.position, comps.orientation
         L = gauss._unbroadcasted_scale_tril.expand(goal.num_components, 3, 3)
         eye = torch.eye(3, dtype=L.dtype, device=L.device).expand_as(L)
         L_inv = torch.linalg.solve_triangular(L, eye, upper=False)  # [K, 3, 3]
-        self.whiten = L_inv.reshape(-1, 3).mT.to(dtype)  # [3, 3K]
-        self.whitened_mean = (L_inv @ gauss.loc.unsqueeze(-1)).reshape(-1).to(dtype)  # [3K]
+        self.whiten = L_inv.reshape(-1, 3).to(dtype)  # [3K, 3]
+        self.whitened_mean = (L_inv @ gauss.loc.unsqueeze(-1)).reshape(-1, 1).to(dtype)  # [3K, 1]
         A = (bingham.M * bingham.Z.unsqueeze(-2)) @ bingham.M.mT  # [K, 4, 4]
         basis = torch.eye(9, dtype=A.dtype, device=A.device).reshape(9, 3, 3)
         outer0 = quaternion_outer(torch.zeros(3, 3, dtype=A.dtype, device=A.device))
         slopes = quaternion_outer(basis) - outer0  # d(4 q q^T) / dR_ij, [9, 4, 4]
-        self.rotation_coefficients = torch.einsum("kab,jab->jk", A, slopes).to(dtype) / 4  # [9, K]
+        self.rotation_coefficients = torch.einsum("kab,jab->kj", A, slopes).to(dtype) / 4  # [K, 9]
         log_det = L.diagonal(dim1=-2, dim2=-1).log().sum(-1)
         constant = (
             goal.log_weights
@@ -63,17 +67,16 @@ class PalmGoalDensity:
             + (A * outer0).sum((-2, -1)) / 4
             - bingham.log_normalizer
         )
-        self.constant = constant.expand(goal.num_components).to(dtype, copy=True)
+        self.constant = constant.expand(goal.num_components).unsqueeze(-1).to(dtype, copy=True)
         self.num_components = goal.num_components
         for name in ("whiten", "whitened_mean", "rotation_coefficients", "constant"):
             setattr(self, name, getattr(self, name).to(device))
 
     def __call__(self, q: Tensor) -> Tensor:
         """Log goal density at the palm poses of joint angles ``q [..., 7]``, ``[...]``."""
-        R, p = self.robot.palm_frame(q)
-        batch = q.shape[:-1]
-        R, p = R.reshape(-1, 9), p.reshape(-1, 3)
-        z = torch.addmm(self.whitened_mean, p, self.whiten, alpha=1, beta=-1)  # [N, 3K]
-        maha = z.square().view(-1, self.num_components, 3).sum(-1)  # [N, K]
-        logits = torch.addmm(self.constant, R, self.rotation_coefficients)  # [N, K]
-        return logits.sub_(maha, alpha=0.5).logsumexp(-1).reshape(batch)
+        check_event_vector("joint angles", q, NUM_JOINTS)
+        R, p = self.fk(q.reshape(-1, NUM_JOINTS).to(self.robot.dtype))  # [3, 3, N], [3, N]
+        z = torch.addmm(self.whitened_mean, self.whiten, p, beta=-1)  # [3K, N]
+        maha = z.square_().view(self.num_components, 3, -1).sum(1)  # [K, N]
+        logits = torch.addmm(self.constant, self.rotation_coefficients, R.view(9, -1))  # [K, N]
+        return logits.sub_(maha, alpha=0.5).logsumexp(0).reshape(q.shape[:-1])

@@ -30,32 +30,13 @@ from torch import Tensor
 from skillplan.devices import seeded_generator
 from skillplan.distributions import PoseMixture
 from skillplan.planning import Problem, StateConstraint
-from skillplan.propagation import Dynamics, GaussianBelief, UnscentedTransform
+from skillplan.propagation import GaussianBelief, UnscentedTransform
 from skillplan.solvers import MPPI, Plan
 from skillplan.tasks.arm_density import PalmGoalDensity
+from skillplan.tasks.arm_dynamics import ArmDynamics, ClampedUnscented
 from skillplan.tasks.arm_goal import Table
 from skillplan.tasks.arm_ik import solve_ik
 from skillplan.tasks.arm_kinematics import NUM_JOINTS, KukaIiwa
-
-
-class ArmDynamics(Dynamics):
-    """``q' = clamp(q + dq, lower, upper) + w``, ``w ~ N(0, noise_std^2 I)`` (batched)."""
-
-    state_dim = NUM_JOINTS
-    action_dim = NUM_JOINTS
-    batch_last = True  # elementwise; batch-last UT: 5.6 ms against 7.6 per 500 x 10 rollout
-
-    def __init__(self, robot: KukaIiwa, noise_std: float) -> None:
-        if not noise_std > 0:
-            raise ValueError(f"process noise std must be positive, got {noise_std}")
-        self.robot = robot
-        self.noise = noise_std**2 * torch.eye(NUM_JOINTS, dtype=robot.dtype)
-
-    def __call__(self, x: Tensor, u: Tensor) -> Tensor:
-        return self.robot.clamp(x + u)
-
-    def process_noise(self, x: Tensor, u: Tensor) -> Tensor:
-        return self.noise.expand(*x.shape, NUM_JOINTS)
 
 
 @dataclass(frozen=True)
@@ -88,10 +69,11 @@ def reach_problem(
     """The reach as a :class:`Problem` (sigma-point cross-entropy to ``goal``).
 
     Args:
-        fast: score the sigma points with :class:`PalmGoalDensity` and the palm height
-            with :meth:`KukaIiwa.palm_frame` (``False``: ``goal.log_prob`` of
-            ``robot.palm_pose`` and ``robot.palm_transform``, the plain path; same values
-            to rounding).
+        fast: propagate with :class:`ClampedUnscented`, score the sigma points with
+            :class:`PalmGoalDensity` and the palm height with :meth:`KukaIiwa.palm_frame`
+            (``False``: :class:`UnscentedTransform`, ``goal.log_prob`` of
+            ``robot.palm_pose`` and ``robot.palm_transform``, the plain path; the same
+            values to rounding).
     """
     eye = torch.eye(NUM_JOINTS, dtype=robot.dtype)
     belief = GaussianBelief.from_covariance(q0, settings.initial_joint_std**2 * eye)
@@ -110,7 +92,7 @@ def reach_problem(
         goal_map=robot.palm_pose,
         constraints=(StateConstraint(palm_below_table, on="mean", steps="terminal"),),
         action_bounds=(-bound, bound),
-        propagator=UnscentedTransform(settings.sigma_beta),
+        propagator=(ClampedUnscented if fast else UnscentedTransform)(settings.sigma_beta),
         loss_method="sigma_points",
         goal_log_prob=PalmGoalDensity(robot, goal) if fast else None,
     )

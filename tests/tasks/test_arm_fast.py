@@ -7,9 +7,11 @@ import roma
 import torch
 
 from skillplan.distributions.pose import quaternion_outer
+from skillplan.propagation import GaussianBelief, UnscentedTransform, rollout
 from skillplan.tasks import arm
-from skillplan.tasks.arm_chain import ChainFactors, palm_jacobian, rotation_log
+from skillplan.tasks.arm_chain import BatchLastFK, ChainFactors, palm_jacobian, rotation_log
 from skillplan.tasks.arm_density import PalmGoalDensity
+from skillplan.tasks.arm_dynamics import ArmDynamics, ClampedUnscented
 from skillplan.tasks.arm_goal import Table, grasp_mixture, random_object_poses
 from skillplan.tasks.arm_ik import levenberg_marquardt, levenberg_marquardt_fast, solve_ik
 from skillplan.tasks.arm_kinematics import KukaIiwa
@@ -113,3 +115,37 @@ def test_fast_plan_is_the_plain_plan():
     assert k == k_ref
     assert plan.cost == pytest.approx(ref.cost, rel=1e-10)
     assert torch.allclose(plan.actions, ref.actions, atol=1e-9)
+
+
+def test_batch_last_fk_is_the_serial_fk():
+    fk = BatchLastFK(ROBOT)
+    for n in (1, 300, 7):
+        q = _configs(n, seed=n)
+        R, p = fk(q)
+        R_ref, p_ref = ROBOT.palm_frame(q)
+        assert torch.allclose(R.permute(2, 0, 1), R_ref, atol=1e-14)
+        assert torch.allclose(p.mT, p_ref, atol=1e-14)
+
+
+def test_clamped_unscented_is_the_unscented_rollout():
+    dyn = ArmDynamics(ROBOT, 1e-3)
+    belief = GaussianBelief.from_covariance(Q0, 0.002**2 * torch.eye(7, dtype=torch.float64))
+    g = torch.Generator().manual_seed(10)
+    small = 0.02 * torch.randn((40, 10, 7), generator=g).double()  # never near a limit
+    large = (0.2 * torch.randn((40, 10, 7), generator=g).double()).clamp(-0.25, 0.25)
+    large[:, :, 3] = -0.25  # joint 4 starts at -1.6 rad, 0.49 from its limit: reaches it
+    for actions in (small, large, torch.cat((small, large))):
+        with torch.no_grad():
+            fast = rollout(belief, actions, dyn, ClampedUnscented(3.0))
+            plain = rollout(belief, actions, dyn, UnscentedTransform(3.0))
+        assert torch.allclose(fast.means, plain.means, atol=1e-13)
+        assert torch.allclose(fast.scale_trils, plain.scale_trils, atol=1e-13)
+    clamped = (plain.means[40:] == ROBOT.lower).any()
+    assert bool(clamped)  # the large actions did meet a limit
+    with torch.no_grad():  # per-sequence initial factors: no shortcut, the same rollout
+        wide = GaussianBelief.from_covariance(
+            Q0, torch.diag(torch.linspace(1e-6, 1e-5, 7, dtype=torch.float64))
+        )
+        a = rollout(wide, small, dyn, ClampedUnscented(3.0))
+        b = rollout(wide, small, dyn, UnscentedTransform(3.0))
+    assert torch.allclose(a.scale_trils, b.scale_trils, atol=1e-13)
