@@ -149,3 +149,7 @@ class BatchLastFK:
                 torch.mul(M[:, 1], c, out=R[:, 1]).addcmul_(M[:, 0], s, value=-1)
                 R[:, 2].copy_(M[:, 2])
         return R, p
+
+    def positions(self, q: Tensor) -> Tensor:
+        """Palm positions ``[..., 3]`` of joint angles ``q [..., 7]`` (a new tensor)."""
+        return self(q.reshape(-1, q.shape[-1]))[1].mT.reshape(*q.shape[:-1], 3).clone()

@@ -32,6 +32,7 @@ from skillplan.distributions import PoseMixture
 from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import GaussianBelief, UnscentedTransform
 from skillplan.solvers import MPPI, Plan
+from skillplan.tasks.arm_chain import BatchLastFK
 from skillplan.tasks.arm_density import PalmGoalDensity
 from skillplan.tasks.arm_dynamics import ArmDynamics, ClampedUnscented
 from skillplan.tasks.arm_goal import Table
@@ -70,7 +71,7 @@ def reach_problem(
 
     Args:
         fast: propagate with :class:`ClampedUnscented`, score the sigma points with
-            :class:`PalmGoalDensity` and the palm height with :meth:`KukaIiwa.palm_frame`
+            :class:`PalmGoalDensity` and the palm height with :class:`BatchLastFK`
             (``False``: :class:`UnscentedTransform`, ``goal.log_prob`` of
             ``robot.palm_pose`` and ``robot.palm_transform``, the plain path; the same
             values to rounding).
@@ -79,10 +80,10 @@ def reach_problem(
     belief = GaussianBelief.from_covariance(q0, settings.initial_joint_std**2 * eye)
     bound = torch.full((NUM_JOINTS,), settings.max_joint_step, dtype=robot.dtype)
 
+    fk = BatchLastFK(robot).positions if fast else lambda q: robot.palm_transform(q)[..., :3, 3]
+
     def palm_below_table(q: Tensor) -> Tensor:
-        if fast:
-            return (table.height - robot.palm_frame(q)[1][..., 2]).unsqueeze(-1)
-        return (table.height - robot.palm_transform(q)[..., 2, 3]).unsqueeze(-1)
+        return (table.height - fk(q)[..., 2]).unsqueeze(-1)
 
     return Problem(
         ArmDynamics(robot, settings.process_noise_std),
