@@ -52,8 +52,9 @@ class ClampedUnscented(UnscentedTransform):
     ``[T + 1, n, n]`` and the unclamped means ``m_0 + sum_{s < t} u_s`` come first;
     a sequence keeps them if at every step ``t`` each joint's mean after the action,
     plus or minus ``beta max_i |L_t[j, i]|`` (its farthest sigma point), clears the
-    limits by :data:`INSIDE_MARGIN`. The other sequences, and any other call, take
-    the unscented rollout.
+    limits by :data:`INSIDE_MARGIN`. The other sequences take the unscented rollout
+    from the first step at which one of them fails the test (their beliefs up to it
+    are the shared ones); any other call takes it from the start.
     """
 
     def rollout_moments(
@@ -77,15 +78,17 @@ class ClampedUnscented(UnscentedTransform):
         reach = self.beta * L[:T].abs().amax(-1) + INSIDE_MARGIN  # [T, n]
         after = m0.unsqueeze(1) + u.cumsum(1)  # [N, T, n], the means after each action
         robot = dynamics.robot
-        inside = ((after - reach >= robot.lower) & (after + reach <= robot.upper)).all(-1).all(-1)
+        clear = ((after - reach >= robot.lower) & (after + reach <= robot.upper)).all(-1)  # [N, T]
         means = torch.cat((m0.unsqueeze(1), after), 1)  # [N, T + 1, n]
         trils = L.expand(m0.shape[0], T + 1, n, n)
-        if not bool(inside.all()):
-            rest = (~inside).nonzero().squeeze(-1)
+        rest = (~clear.all(-1)).nonzero().squeeze(-1)
+        if rest.numel():
+            # from the first step at which any of them meets a limit; exact until then
+            first = int((~clear[rest]).double().argmax(-1).min())
             sub_means, sub_trils = super().rollout_moments(
-                m0[rest], flat_tril[rest], u[rest], dynamics
+                means[rest, first], L[first].expand(rest.numel(), n, n), u[rest, first:], dynamics
             )
-            means[rest] = sub_means
-            trils = trils.clone()
-            trils[rest] = sub_trils
+            means[:, first:].index_copy_(0, rest, sub_means)
+            trils = trils.contiguous()
+            trils[:, first:].index_copy_(0, rest, sub_trils)
         return means.reshape(*batch, T + 1, n), trils.reshape(*batch, T + 1, n, n)
