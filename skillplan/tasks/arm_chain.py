@@ -59,7 +59,8 @@ class ChainFactors:
         palm = eye.clone()
         palm[:3, 3] = robot.palm_offset
         self.tail = pending @ palm
-        self.joint = [j for j, r in zip(chain.joint, chain.revolute, strict=True) if r]
+        joints = [j for j, r in zip(chain.joint, chain.revolute, strict=True) if r]
+        self.joint = torch.tensor(joints, device=device)
         zero = torch.zeros(3, 3, dtype=dtype, device=device)
         basis = torch.eye(9, dtype=dtype, device=device).reshape(9, 3, 3)
         self.outer0 = quaternion_outer(zero).reshape(16)
@@ -69,7 +70,7 @@ class ChainFactors:
 def palm_jacobian(factors: ChainFactors, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """Palm Jacobian ``[B, 6, 7]`` (world frame, linear rows first) and the palm's
     rotation ``[B, 3, 3]`` and position ``[B, 3]``, for ``q [B, 7]``."""
-    angles = q[:, factors.joint, None, None]  # [B, J, 1, 1]
+    angles = q.index_select(1, factors.joint)[..., None, None]  # [B, J, 1, 1]
     local = torch.addcmul(factors.fixed_part, factors.sin_part, torch.sin(angles))
     local = torch.addcmul(local, factors.cos_part, torch.cos(angles))  # [B, J, 4, 4]
     frames = [local[:, 0]]

@@ -158,7 +158,7 @@ def levenberg_marquardt_fast(
         Jw = J * scale[:, None]  # [A, 6, 7]
         A = torch.bmm(Jw, Jw.mT) + damping[:, None, None] * eye
         step = torch.bmm(Jw.mT, torch.linalg.solve(A, err.unsqueeze(-1))).squeeze(-1)  # [A, 7]
-        candidate = robot.clamp(q + step)
+        candidate = torch.clamp(q + step, robot.lower, robot.upper)
         J_new, R_new, p_new = palm_jacobian(factors, candidate)
         err_new = _weighted_error_fast(factors, R_new, p_new, tp, tr)
         cost_new = err_new.square().sum(-1)
