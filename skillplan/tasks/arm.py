@@ -50,6 +50,7 @@ from skillplan._validation import check_choice, check_positive_int
 from skillplan.backend import check_backend, fan_out
 from skillplan.devices import check_recording, on_device, seeded_generator
 from skillplan.distributions import PoseMixture
+from skillplan.tasks.arm_chain import BatchLastFK
 from skillplan.tasks.arm_goal import (
     SUGAR_BOX_DIMS,
     Table,
@@ -406,7 +407,7 @@ def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
     rounding), the parts the fast path changes (one MPPI evaluation of the
     ``num_samples`` sequences and the IK seeding, fast against plain, medians of 5
     interleaved calls) and the FK rates over a planning-sized batch (500 x 15 sigma
-    points).
+    points; the fast path's is :class:`~skillplan.tasks.arm_chain.BatchLastFK`'s).
     """
     config = Config.reduced() if quick else Config()
     settings = config.planner
@@ -444,20 +445,20 @@ def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
     batch = serial.lower + (serial.upper - serial.lower) * torch.rand(
         (500 * 15, 7), generator=generator, dtype=torch.float64
     )
+    fks = {name: functools.partial(r.palm_pose, batch) for name, r in robots.items()}
     with torch.no_grad():
-        fk = interleaved(
-            {name: functools.partial(r.palm_pose, batch) for name, r in robots.items()}, 5
-        )
+        fk = interleaved({"batch_last": functools.partial(BatchLastFK(serial), batch), **fks}, 5)
+    rate = {name: batch.shape[0] / run["median_s"] for name, run in fk.items()}
     per_fk = {
-        name: {**per[name], "fk_configs_per_s": batch.shape[0] / fk[fk_name]["median_s"]}
+        name: {**per[name], "fk_configs_per_s": rate[fk_name]}
         for name, (fk_name, _) in IMPLEMENTATIONS.items()
         if name != "fast"
     }
-    new, plain = per["fast"], per["serial"]
+    new, plain = per["fast"] | {"fk_configs_per_s": rate["batch_last"]}, per["serial"]
     return {
         "task": "arm",
         "plan_time_s_median": new["plan_time_s_median"],
-        "fk_configs_per_s": per_fk["serial"]["fk_configs_per_s"],
+        "fk_configs_per_s": new["fk_configs_per_s"],
         "fast": new,
         "per_fk": per_fk,
         "speedup": plain["plan_time_s_median"] / new["plan_time_s_median"],
