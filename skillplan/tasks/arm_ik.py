@@ -30,6 +30,12 @@ from skillplan.tasks.arm_kinematics import NUM_JOINTS, KukaIiwa
 ROTATION_WEIGHT = 0.2
 """``rho``: metres per radian of orientation error in the LM step."""
 _MAX_DAMPING = 1e6
+LOOKAHEAD_MAX = 64
+"""Fast path: the most extra LM problems an attempt may carry to run the next one beside it."""
+FAST_LM_MAX = 1024
+"""Fast path: the most targets an attempt runs by :func:`levenberg_marquardt_fast` (above
+it, as in the reachability study's batches, the plain iteration's larger operations win:
+0.72 s against 0.67 s for 2048 targets, 0.29 s against 0.39 s for 512, 2026-12-18)."""
 
 
 @dataclass
@@ -190,12 +196,22 @@ def solve_ik(
     retried, so a target's answer does not depend on how many others share the
     batch's random draws beyond their order.
 
+    The fast path, for ``k`` unsolved targets with ``k (k + 1) / 2 <=``
+    :data:`LOOKAHEAD_MAX` and a CPU generator (whose draws continue one another),
+    runs the next attempt in the same LM batch: a target that fails will draw the
+    seed at its rank among the failures, so each of the ``k (k + 1) / 2`` possible
+    (target, rank) pairs runs, and the failures keep theirs. The draws, seeds and
+    solutions are the attempt-by-attempt ones; small batches cost about as much as
+    one target, so this halves the sequential LM runs of the planner's seeding.
+
     Args:
         targets: palm poses ``[S, 7]`` (position, quaternion xyzw).
         generator: seeds the restarts.
         first_seed: optional ``[7]`` or ``[S, 7]`` seed of the first attempt.
-        fast: run :func:`levenberg_marquardt_fast` (``False``: the plain
-            :func:`levenberg_marquardt`; the same solutions to rounding).
+        fast: run :func:`levenberg_marquardt_fast` for up to :data:`FAST_LM_MAX`
+            targets, looking ahead as above (``False``: the plain
+            :func:`levenberg_marquardt` attempt by attempt; the same solutions to
+            rounding).
 
     Returns:
         :class:`IKResult` over the ``S`` targets.
@@ -212,17 +228,8 @@ def solve_ik(
     best_err = torch.full((num, 2), torch.inf, dtype=robot.dtype, device=targets.device)
     success = torch.zeros(num, dtype=torch.bool, device=targets.device)
     attempts = torch.zeros(num, dtype=torch.long, device=targets.device)
-    for attempt in range(restarts):
-        todo = (~success).nonzero().squeeze(-1)
-        if todo.numel() == 0:
-            break
-        seeds = robot.lower + span * torch.rand(
-            (todo.numel(), NUM_JOINTS), generator=generator, dtype=robot.dtype
-        )
-        if attempt == 0 and first_seed is not None:
-            seeds = first_seed.to(robot.dtype).expand(num, NUM_JOINTS)[todo]
-        lm = levenberg_marquardt_fast if fast else levenberg_marquardt
-        q = lm(robot, seeds, target_pos[todo], target_rot[todo], iterations)
+
+    def record(attempt: int, todo: Tensor, q: Tensor) -> None:
         err = pose_errors(robot, q, target_pos[todo], target_rot[todo])
         ok = (err[:, 0] <= position_tol) & (err[:, 1] <= angle_tol) & robot.within_limits(q)
         # keep the attempt with the smaller scaled error when none succeeds
@@ -233,4 +240,47 @@ def solve_ik(
         best_q[idx], best_err[idx] = q[keep], err[keep]
         success[todo] = ok
         attempts[todo] = attempt + 1
+
+    attempt = 0
+    while attempt < restarts:
+        todo = (~success).nonzero().squeeze(-1)
+        k = todo.numel()
+        if k == 0:
+            break
+        ahead = (
+            fast
+            and attempt + 1 < restarts
+            and generator.device.type == "cpu"
+            and k * (k + 1) // 2 <= LOOKAHEAD_MAX
+        )
+        lm = levenberg_marquardt_fast if fast and k <= FAST_LM_MAX else levenberg_marquardt
+        state = generator.get_state() if ahead else None
+        rows = torch.rand(
+            (2 * k if ahead else k, NUM_JOINTS), generator=generator, dtype=robot.dtype
+        )
+        seeds = robot.lower + span * rows
+        now = seeds[:k]
+        if attempt == 0 and first_seed is not None:
+            now = first_seed.to(robot.dtype).expand(num, NUM_JOINTS)[todo]
+        if state is None:
+            record(attempt, todo, lm(robot, now, target_pos[todo], target_rot[todo], iterations))
+            attempt += 1
+            continue
+        # the next attempt seeds todo[j] from row k + r, r <= j its rank among the failures:
+        # every pair (j, r) runs in this batch, and the failures pick theirs
+        j, r = torch.tril_indices(k, k, device=todo.device)
+        both = torch.cat((todo, todo[j]))
+        q = lm(
+            robot, torch.cat((now, seeds[k + r])), target_pos[both], target_rot[both], iterations
+        )
+        record(attempt, todo, q[:k])
+        failed = (~success).nonzero().squeeze(-1)
+        generator.set_state(state)  # then draw exactly what attempt by attempt would
+        torch.rand((k, NUM_JOINTS), generator=generator, dtype=robot.dtype)
+        torch.rand((failed.numel(), NUM_JOINTS), generator=generator, dtype=robot.dtype)
+        if failed.numel():
+            j = torch.searchsorted(todo, failed)
+            rank = torch.arange(failed.numel(), device=todo.device)
+            record(attempt + 1, failed, q[k + j * (j + 1) // 2 + rank])
+        attempt += 2
     return IKResult(best_q, success, best_err[:, 0], best_err[:, 1], attempts)

@@ -82,14 +82,20 @@ def test_fast_levenberg_marquardt_follows_the_plain_iteration():
     fast = levenberg_marquardt_fast(ROBOT, seeds.clone(), pos, rot)
     assert torch.allclose(fast, plain, atol=1e-6)
     targets = torch.cat((pos, roma.rotmat_to_unitquat(rot)), -1)
-    results = [
-        solve_ik(ROBOT, targets, torch.Generator().manual_seed(6), restarts=3, fast=fast)
-        for fast in (True, False)
-    ]
-    assert torch.equal(results[0].success, results[1].success)
-    assert torch.equal(results[0].attempts, results[1].attempts)
-    assert bool(results[0].success[:8].all()) and not bool(results[0].success[8:].any())
-    assert torch.allclose(results[0].q, results[1].q, atol=1e-6)
+    # 12 targets, then 4 (the next attempt runs beside: 10 extra problems); and the
+    # planner's seeding: 6 targets from a first seed, looking ahead from attempt 0
+    for rows, first in ((slice(None), None), (slice(3, 9), Q0)):
+        generators = [torch.Generator().manual_seed(6) for _ in range(2)]
+        results = [
+            solve_ik(ROBOT, targets[rows], g, restarts=3, first_seed=first, fast=fast)
+            for g, fast in zip(generators, (True, False), strict=True)
+        ]
+        assert torch.equal(results[0].success, results[1].success)
+        assert torch.equal(results[0].attempts, results[1].attempts)
+        assert torch.allclose(results[0].q, results[1].q, atol=1e-6)
+        assert torch.equal(generators[0].get_state(), generators[1].get_state())  # same draws
+        assert bool((results[0].attempts == 3).any())  # some needed every attempt
+    assert not bool(results[0].success[-1])  # target 8: out of reach
 
 
 def test_fast_reach_problem_scores_as_the_plain_one():
