@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from skillplan.backend import MAX_RETRIES, WorkerLostError, ray_map
 from skillplan.skills._poses import to_object_frame_batch
 from skillplan.skills.dataset import COLUMNS, DatasetError, read_manifest, read_shard
-from skillplan.skills.noop import sample_noops
+from skillplan.skills.noop import sample_noops, sample_noops_fast
 from skillplan.skills.sampling import sample_push
 from skillplan.skills.scene import PushScene, SceneConfig, dataset_scene
 
@@ -36,8 +36,8 @@ __all__ = [
     "GENERATOR",
     "Job",
     "replay",
+    "run_bare",
     "run_jobs",
-    "simulate_bare",
     "simulate_job",
     "simulate_pushes",
 ]
@@ -49,7 +49,11 @@ begun with older code is refused rather than resumed with different rows."""
 
 
 def simulate_pushes(
-    scene: PushScene, indices: Sequence[int], seeds: Sequence[int], noops: int
+    scene: PushScene,
+    indices: Sequence[int],
+    seeds: Sequence[int],
+    noops: int,
+    fast: bool = True,
 ) -> dict[str, NDArray]:
     """Dataset rows for the given pushes: each simulated push, then its no-op rows.
 
@@ -58,6 +62,8 @@ def simulate_pushes(
         indices: push indices (recorded in the rows).
         seeds: the pushes' seeds (``push_seed(dataset_seed, index)`` in a dataset).
         noops: no-op rows per push.
+        fast: no-ops by :func:`~skillplan.skills.noop.sample_noops_fast` (``False``:
+            the plain :func:`~skillplan.skills.noop.sample_noops`; the same rows).
 
     Returns:
         Columns of :data:`~skillplan.skills.dataset.COLUMNS`, ``len(indices) * (1 + noops)`` rows.
@@ -88,7 +94,8 @@ def simulate_pushes(
         cols["settled"][r] = result.settled
         cols["sim_steps"][r] = result.steps
         cols["tracking_error"][r] = result.tracking_error
-        pushes = sample_noops(sample, noops, geometry, cfg.sampling, scene.swept, cfg.pusher_radius)
+        draw = sample_noops_fast if fast else sample_noops
+        pushes = draw(sample, noops, geometry, cfg.sampling, scene.swept, cfg.pusher_radius)
         for v, push in enumerate(pushes, 1):
             start[r + v], end[r + v], quat[r + v] = push.start, push.end, push.quaternion
             cols["push_height"][r + v] = push.height
@@ -101,26 +108,16 @@ def simulate_pushes(
     return cols
 
 
-def simulate_bare(config: SceneConfig, seeds: Sequence[int]) -> int:
-    """Simulate pushes and nothing else (no no-ops, no rows): the raw simulation rate.
-
-    Builds its own scene (as a collector worker does) and returns the number of
-    pushes simulated; the benchmark of ``skillplan bench collect`` times it.
-    """
-    with PushScene(config) as scene:
-        for seed in seeds:
-            scene.execute(sample_push(seed, scene.geometry, config.sampling, config.pusher_radius))
-    return len(seeds)
-
-
 @dataclass(frozen=True)
 class Job:
-    """A batch of pushes for one worker call: a shard of a dataset."""
+    """A batch of pushes for one worker call: a shard of a dataset (``fast``: see
+    :func:`simulate_pushes`)."""
 
     key: int
     indices: tuple[int, ...]
     seeds: tuple[int, ...]
     noops: int
+    fast: bool = True
 
 
 _WORKER: dict[str, Any] = {}
@@ -143,7 +140,7 @@ def _init_worker(config: SceneConfig, parent: int) -> None:
 
 
 def _run_job(job: Job) -> tuple[int, dict[str, NDArray]]:
-    return job.key, simulate_pushes(_WORKER["scene"], job.indices, job.seeds, job.noops)
+    return job.key, simulate_pushes(_WORKER["scene"], job.indices, job.seeds, job.noops, job.fast)
 
 
 def simulate_job(config: SceneConfig, job: Job) -> tuple[int, dict[str, NDArray]]:
@@ -154,6 +151,39 @@ def simulate_job(config: SceneConfig, job: Job) -> tuple[int, dict[str, NDArray]
             _WORKER["scene"].close()
         _WORKER["scene"], _WORKER["config"] = PushScene(config), config
     return _run_job(job)
+
+
+def _bare(scene: PushScene, seeds: Sequence[int]) -> int:
+    cfg = scene.config
+    for seed in seeds:
+        scene.execute(sample_push(seed, scene.geometry, cfg.sampling, cfg.pusher_radius))
+    return len(seeds)
+
+
+def _run_bare(seeds: Sequence[int]) -> int:
+    return _bare(_WORKER["scene"], seeds)
+
+
+def run_bare(config: SceneConfig, groups: Sequence[Sequence[int]], workers: int) -> int:
+    """Simulate pushes and nothing else (no no-ops, rows or files): the raw simulation.
+
+    The groups of push seeds (a dataset's shards) are spread as :func:`run_jobs`
+    spreads jobs: in this process for ``workers == 1``, else one task per group in a
+    pool of ``workers`` processes, each building its scene once. Returns the number
+    of pushes simulated; ``skillplan bench collect`` times it.
+    """
+    if workers == 1:
+        with PushScene(config) as scene:
+            return sum(_bare(scene, seeds) for seeds in groups)
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context(method),
+        initializer=_init_worker,
+        initargs=(config, os.getpid()),
+    ) as pool:
+        futures = [pool.submit(_run_bare, tuple(seeds)) for seeds in groups]
+        return sum(future.result() for future in as_completed(futures))
 
 
 def run_jobs(
@@ -174,7 +204,7 @@ def run_jobs(
     if workers == 1:
         with PushScene(config) as scene:
             for job in jobs:
-                yield job.key, simulate_pushes(scene, job.indices, job.seeds, job.noops)
+                yield job.key, simulate_pushes(scene, job.indices, job.seeds, job.noops, job.fast)
         return
     todo = {job.key: job for job in jobs}
     for _ in range(MAX_RETRIES + 1):

@@ -22,10 +22,10 @@ import torch
 
 import skillplan
 from skillplan._paths import source_root
-from skillplan.bench import load_average, median_times
 from skillplan.skills.planner import PlannerConfig
 from skillplan.skills.pushes import THETA_NAMES
 from skillplan.skills.solve import Setup, prepare
+from skillplan.timing import load_average, median_times
 
 __all__ = ["bench_solve", "bench_solve_against"]
 
