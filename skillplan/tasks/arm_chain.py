@@ -1,9 +1,10 @@
-"""The iiwa chain as 4 x 4 factors: FK, palm Jacobian and rotation log for small batches.
+"""The iiwa chain in two fast forms: 4 x 4 factors for small batches, batch-last for large ones.
 
 The IK's fast path (:func:`~skillplan.tasks.arm_ik.levenberg_marquardt_fast`) runs
 batches of a few targets, where each tensor operation's fixed cost dominates;
-these compute what :meth:`KukaIiwa.palm_jacobian` and ``roma.rotmat_to_rotvec``
-compute, to rounding, in fewer operations:
+:class:`ChainFactors`, :func:`palm_jacobian` and :func:`rotation_log` compute what
+:meth:`KukaIiwa.palm_jacobian` and ``roma.rotmat_to_rotvec`` compute, to rounding,
+in fewer operations:
 
 * the joint factors ``S_f Rz(q_f)`` are built for every joint at once and
   composed with one batched product per joint;
@@ -11,6 +12,9 @@ compute, to rounding, in fewer operations:
   rotation matrix (:func:`~skillplan.distributions.pose.quaternion_outer`) applied
   as one matrix product (Markley 2008; ``roma.rotmat_to_unitquat`` computes the
   same rows entry by entry).
+
+The planner's loss needs the palm frames of 500 x 15 sigma points per MPPI
+iteration: :class:`BatchLastFK` keeps that batch innermost in memory.
 """
 
 from __future__ import annotations
