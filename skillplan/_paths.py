@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["DATA_DIR", "MODELS_DIR", "OBJECTS_DIR", "SCENES_DIR", "TRAINING_DIR"]
+__all__ = ["DATA_DIR", "MODELS_DIR", "OBJECTS_DIR", "SCENES_DIR", "TRAINING_DIR", "scene_file"]
 
 REPO_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = REPO_DIR / "data"
@@ -49,3 +49,9 @@ def resolve_shipped(name_or_path: str | Path, directory: Path, what: str, option
         hint = f"; did you mean {option} {path.stem}?" if path.stem in known else ""
         raise ValueError(f"{what} file {path} does not exist{hint}")
     return path
+
+
+def scene_file(name_or_path: str | Path) -> Path:
+    """The TOML file of a ``--scene`` value: a shipped scene's name or a path
+    (:func:`resolve_shipped`; its errors)."""
+    return resolve_shipped(name_or_path, SCENES_DIR, "scene", "--scene")

@@ -1,4 +1,5 @@
-"""Argument checks shared by every public constructor.
+"""Argument checks shared by every public constructor: tensors here, plain values in
+:mod:`skillplan._checks` (re-exported).
 
 Each check raises ``ValueError`` naming the argument and the problem, so bad
 input fails loudly at construction instead of producing NaNs deep in a solver.
@@ -8,6 +9,10 @@ from __future__ import annotations
 
 import torch
 from torch import Tensor
+
+from skillplan._checks import check_choice as check_choice
+from skillplan._checks import check_nonnegative_int as check_nonnegative_int
+from skillplan._checks import check_positive_int as check_positive_int
 
 
 def check_finite(name: str, value: Tensor) -> Tensor:
@@ -105,25 +110,4 @@ def check_value(
             f"{name} has batch shape {tuple(value.shape[: value.dim() - n])}, which does not "
             f"broadcast with the distribution's {tuple(batch_shape)}"
         ) from None
-    return value
-
-
-def check_choice(name: str, value: str, choices: tuple[str, ...]) -> str:
-    """Require ``value`` to be one of ``choices``."""
-    if value not in choices:
-        raise ValueError(f"unknown {name} {value!r}; expected one of {', '.join(choices)}")
-    return value
-
-
-def check_positive_int(name: str, value: int) -> int:
-    """Require a strictly positive integer."""
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
-def check_nonnegative_int(name: str, value: int) -> int:
-    """Require an integer ``>= 0``."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     return value

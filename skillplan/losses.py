@@ -26,12 +26,12 @@ import torch
 from torch import Tensor
 from torch.distributions import Distribution
 
+from skillplan._options import LOSSES as LOSSES
+from skillplan._options import PROJECTIONS as PROJECTIONS
 from skillplan._validation import check_choice, check_positive_int
 from skillplan.distributions import Dirac, Gaussian, Mixture
 
-PROJECTIONS = ("I", "M")
 METHODS = ("auto", "closed", "unscented", "monte_carlo")
-LOSSES = ("ce", "kl")
 
 CrossEntropyFn = Callable[[Any, Any], Any]
 _REGISTRY: dict[tuple[type, type], CrossEntropyFn] = {}

@@ -25,10 +25,12 @@ import torch
 from torch import Tensor
 from torch.distributions import Distribution
 
+from skillplan._options import LOSSES, PROJECTIONS, TERMINALS
+from skillplan._options import check_particle_scoring as check_particle_scoring
 from skillplan._validation import check_choice, check_event_vector, check_positive_int
 from skillplan.distributions import Gaussian
 from skillplan.fitting import fit_gaussian
-from skillplan.losses import LOSSES, METHODS, PROJECTIONS, information_loss
+from skillplan.losses import METHODS, information_loss
 from skillplan.propagation import (
     BeliefTrajectory,
     Dynamics,
@@ -50,21 +52,6 @@ Trajectory = BeliefTrajectory | ParticleTrajectory
 Constraint = Callable[[Trajectory, Tensor], Tensor]
 
 LOSS_METHODS = (*METHODS, "sigma_points")
-TERMINALS = ("particles", "fit")
-
-
-def check_particle_scoring(terminal: str, loss: str, projection: str) -> None:
-    """Refuse a loss that raw particles cannot give: they have no density, so
-    ``terminal="particles"`` scores the I-projection cross-entropy only."""
-    check_choice("terminal", terminal, TERMINALS)
-    check_choice("loss", loss, LOSSES)
-    check_choice("projection", projection, PROJECTIONS)
-    if terminal == "particles" and (loss != "ce" or projection != "I"):
-        raise ValueError(
-            f"terminal='particles' gives the I-projection cross-entropy only (particles "
-            f"have no density for loss={loss!r}, projection={projection!r}); "
-            "use terminal='fit'"
-        )
 
 
 def fit_gaussian_terminal(x: Tensor, weights: Tensor) -> Distribution:

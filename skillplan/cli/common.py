@@ -150,11 +150,17 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def check_device(device: str) -> torch.device:
-    """Parse ``--device`` (``cpu``, ``cuda`` or ``cuda:N``); others, and an absent GPU,
-    are input errors (checked by name before torch is imported)."""
+def check_device_name(device: str) -> str:
+    """Refuse a ``--device`` other than ``cpu``, ``cuda`` or ``cuda:N`` (by name, no torch)."""
     if re.fullmatch(r"cpu|cuda(:\d+)?", device) is None:
         raise ValueError(f"unknown device {device!r}; use cpu, cuda or cuda:N")
+    return device
+
+
+def check_device(device: str) -> torch.device:
+    """Parse ``--device`` (``cpu``, ``cuda`` or ``cuda:N``); others, and an absent GPU,
+    are input errors (the name is checked before torch is imported)."""
+    check_device_name(device)
     import torch
 
     dev = torch.device(device)

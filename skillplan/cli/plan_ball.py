@@ -16,6 +16,7 @@ from skillplan.cli.common import (
     RerunOption,
     SeedOption,
     check_device,
+    check_device_name,
     check_outputs,
     emit,
     parse_numbers,
@@ -23,6 +24,7 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.tasks.ball_config import Config
 
 
 @plan_app.command("ball")
@@ -79,13 +81,8 @@ def ball(
 
       skillplan plan ball --goal-center 10,0.5 --goal-cov 0.04,0,0,0.01
     """
-    from skillplan.devices import check_recording
-    from skillplan.tasks import ball as task
-
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
-    dev = check_device(device)
-    check_recording(dev, rerun, figure)
-    seed_everything(seed)
+    check_device_name(device)
     settings: dict[str, Any] = {
         "objective": objective,
         "rollouts": rollouts,
@@ -98,9 +95,9 @@ def ball(
     if cov is not None:
         settings["goal_covariance"] = (cov[:2], cov[2:])
     if reduced:
-        config = task.Config.reduced(**settings)
+        config = Config.reduced(**settings)
     else:
-        config = task.Config(
+        config = Config(
             **settings,
             goal_samples=goal_samples,
             horizon=horizon,
@@ -109,5 +106,11 @@ def ball(
             cem_elites=cem_elites,
             cem_init_variance=cem_init_variance,
         )
+    from skillplan.devices import check_recording
+    from skillplan.tasks import ball as task
+
+    dev = check_device(device)
+    check_recording(dev, rerun, figure)
+    seed_everything(seed)
     report = task.run(config, seed=seed, rerun=rerun, progress=progress, figure=figure, device=dev)
     emit(report, json_path, summaries.ball(report))

@@ -17,12 +17,15 @@ from skillplan.cli.common import (
     RerunOption,
     SeedOption,
     check_device,
+    check_device_name,
     check_outputs,
     emit,
     parse_numbers,
     plan_app,
     reduced_option,
+    seed_everything,
 )
+from skillplan.tasks.dubins_config import Config
 
 
 @plan_app.command("dubins")
@@ -91,14 +94,8 @@ def dubins(
 
       skillplan plan dubins --goal uniform --backend snopt
     """
-    from skillplan.cli.common import seed_everything
-    from skillplan.tasks.dubins import Config, run
-
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
-    if check_device(device).type != "cpu":
-        raise ValueError(
-            "the dubins task runs on the CPU (its NLP backends are SciPy's and Drake's)"
-        )
+    check_device_name(device)
     cov = parse_numbers("--goal-cov", goal_cov, 4)
     settings: dict[str, Any] = {
         "goal": goal,
@@ -114,6 +111,12 @@ def dubins(
     if iterations is not None:
         settings["iterations"] = iterations
     config = Config.reduced(**settings) if reduced else Config(**settings)
+    if check_device(device).type != "cpu":
+        raise ValueError(
+            "the dubins task runs on the CPU (its NLP backends are SciPy's and Drake's)"
+        )
+    from skillplan.tasks.dubins import run
+
     seed_everything(seed)
     report = run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)
     emit(report, json_path, summaries.dubins(report))

@@ -18,12 +18,14 @@ from skillplan.cli.common import (
     SeedOption,
     WorkersOption,
     check_device,
+    check_device_name,
     check_outputs,
     emit,
     plan_app,
     reduced_option,
     seed_everything,
 )
+from skillplan.tasks.intercept_config import Config
 
 
 @plan_app.command("intercept")
@@ -86,19 +88,14 @@ def intercept(
 
       skillplan plan intercept --reduced --no-progress
     """
-    from skillplan.devices import check_recording
-    from skillplan.tasks import intercept as task
-
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
-    dev = check_device(device)
-    check_recording(dev, rerun, figure)
+    check_device_name(device)
     if seeds < 1:
         raise ValueError(f"seeds must be a positive integer, got {seeds}")
-    seed_everything(seed)
     if reduced:
-        config = task.Config.reduced()
+        config = Config.reduced()
     else:
-        config = task.Config(
+        config = Config(
             steps=steps,
             num_samples=samples,
             iterations_per_step=iterations,
@@ -111,7 +108,13 @@ def intercept(
             kl_far=kl_far,
             goal_space=goal_space,
         )
-    check_backend(backend, address, workers, dev)
+    check_backend(backend, address, workers, device)
+    from skillplan.devices import check_recording
+    from skillplan.tasks import intercept as task
+
+    dev = check_device(device)
+    check_recording(dev, rerun, figure)
+    seed_everything(seed)
     if seeds == 1:
         report = task.run(
             config, seed=seed, rerun=rerun, progress=progress, figure=figure, device=dev

@@ -9,6 +9,8 @@ from typing import Annotated
 
 import typer
 
+from skillplan._paths import scene_file
+from skillplan._schema import read_toml
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
@@ -21,11 +23,15 @@ from skillplan.cli.common import (
     WorkersOption,
     app,
     check_device,
+    check_device_name,
     check_outputs,
     emit,
     reduced_option,
     seed_everything,
 )
+from skillplan.skills.model_card import checkpoint_file
+from skillplan.skills.planner_config import PlannerConfig
+from skillplan.skills.solve_options import check_solve_options
 
 
 @contextmanager
@@ -132,11 +138,8 @@ def solve(
 
       skillplan solve --device cuda --execute 50
     """
-    from skillplan.skills.planner import PlannerConfig
-    from skillplan.skills.solve import solve as run_solve
-
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
-    dev = check_device(device)
+    check_device_name(device)
     if max_steps < 1:
         raise ValueError(f"--max-steps must be at least 1, got {max_steps}")
     if execute < 0:
@@ -158,6 +161,13 @@ def solve(
         config = PlannerConfig.reduced(
             max_steps, accept, loss=loss, projection=projection, terminal=terminal
         )
+    check_solve_options(execute, replan, backend, address, workers)
+    read_toml(scene_file(scene), "scene")  # a missing or unreadable scene, before torch loads
+    if model is not None:
+        checkpoint_file(model)
+    from skillplan.skills.solve import solve as run_solve
+
+    dev = check_device(device)
     seed_everything(seed)
     with _bars(progress) as bars:
         result = run_solve(

@@ -57,7 +57,7 @@ import numpy as np
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
-from skillplan._paths import SCENES_DIR, resolve_shipped
+from skillplan._paths import SCENES_DIR, scene_file
 from skillplan._schema import Field, parse_table, read_toml
 from skillplan.skills.boxes import Box, hull_points, quat_matrices
 from skillplan.skills.object_geometry import ObjectGeometry
@@ -404,7 +404,7 @@ def load_scene(name_or_path: str | Path) -> CabinetScene:
             or floating shelves, compartment out of range or too low, a cabinet
             overlapping the object's initial pose, a bad object file or pose).
     """
-    path = resolve_shipped(name_or_path, SCENES_DIR, "scene", "--scene")
+    path = scene_file(name_or_path)
     data = read_toml(path, "scene")
     try:
         scene = scene_from_dict(data, source=path)

@@ -18,15 +18,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from skillplan._schema import read_json
 from skillplan.io import atomic_write_bytes, atomic_write_json
+from skillplan.skills.model_card import CHECKPOINT_FORMAT, card_path, checkpoint_file, read_card
 from skillplan.skills.models import (
     MixtureDensityNetwork,
     ModelSpec,
@@ -36,17 +35,6 @@ from skillplan.skills.models import (
 )
 
 __all__ = ["CHECKPOINT_FORMAT", "card_path", "load_model", "read_card", "save_model"]
-
-CHECKPOINT_FORMAT = "skillplan-push-model/2"
-"""Version 2: SE(2)-invariant features with the contact clearance (hull planes stored)."""
-
-
-def card_path(checkpoint: str | Path) -> Path:
-    """The JSON model card beside a checkpoint (``X.safetensors`` -> ``X.json``)."""
-    return Path(checkpoint).with_suffix(".json")
-
-
-_SHA256 = re.compile(r"[0-9a-f]{64}")
 
 
 def save_model(
@@ -82,28 +70,6 @@ def save_model(
     return written
 
 
-def read_card(checkpoint: str | Path) -> dict[str, Any]:
-    """The model card beside ``checkpoint``, checked to be a JSON object with a weights sha256.
-
-    Raises:
-        ValueError: naming the card: missing, not UTF-8, not JSON, not an object, or
-            without a well-formed ``weights_sha256``.
-    """
-    path = card_path(checkpoint)
-    card = read_json(path, "model card")
-    if not isinstance(card, dict):
-        raise ValueError(f"model card {path} must hold a JSON object, got {type(card).__name__}")
-    digest = card.get("weights_sha256")
-    if digest is None:
-        raise ValueError(
-            f"model card {path} has no weights_sha256 (written before skillplan checked "
-            "weights): retrain the model with the command in its card"
-        )
-    if not isinstance(digest, str) or _SHA256.fullmatch(digest) is None:
-        raise ValueError(f"model card {path}: weights_sha256 must be 64 hex digits, got {digest!r}")
-    return card
-
-
 def _check_finite(path: Path, tensors: dict[str, torch.Tensor]) -> None:
     """Refuse NaN/inf anywhere and a non-positive standardisation scale (it divides)."""
     for name, tensor in tensors.items():
@@ -130,16 +96,12 @@ def load_model(path: str | Path, kind: str | None = None) -> MixtureDensityNetwo
     from safetensors import safe_open
     from safetensors.torch import load
 
-    path = Path(path)
+    path = checkpoint_file(path)
     try:
         data = path.read_bytes()
         with safe_open(str(path), framework="pt") as f:
             metadata = f.metadata() or {}
         tensors = load(data)
-    except FileNotFoundError as err:
-        raise ValueError(f"model checkpoint {path} does not exist") from err
-    except IsADirectoryError as err:
-        raise ValueError(f"model checkpoint {path} is a directory") from err
     except Exception as err:  # safetensors raises its own error types on bad headers
         raise ValueError(f"{path} is not a readable safetensors checkpoint: {err}") from err
     if metadata.get("format") != CHECKPOINT_FORMAT:

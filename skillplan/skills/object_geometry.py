@@ -250,7 +250,6 @@ class ObjectGeometry:
     def mesh_path(self) -> Path:
         return self.spec.mesh
 
-
     def identity(self) -> dict[str, object]:
         """The object's name, mesh identity and physical properties (manifests and cards)."""
         return {"name": self.name, "mesh_sha256": self.digest, **self.spec.physics()}

@@ -23,7 +23,6 @@ from torch import Tensor
 
 from skillplan._paths import MODELS_DIR
 from skillplan._schema import read_json
-from skillplan.backend import check_backend
 from skillplan.skills.cabinet import CabinetScene, load_scene
 from skillplan.skills.checkpoint import card_path, load_model, read_card
 from skillplan.skills.execute import Execution, Replanner, execute_plan
@@ -32,6 +31,7 @@ from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner
 from skillplan.skills.pushes import PushGeometry
 from skillplan.skills.scene import SceneConfig
+from skillplan.skills.solve_options import check_solve_options
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -44,10 +44,6 @@ __all__ = [
 ]
 
 DEFAULT_MODEL = MODELS_DIR / "push-mdn3.safetensors"
-MAX_EXECUTIONS = 10_000
-"""Most PyBullet executions of a plan: the report and the recording keep every
-executed trajectory, and each takes about 0.1-0.3 s of simulation (an hour at the
-bound; the paper's success rates use 50)."""
 
 
 @dataclass
@@ -248,13 +244,7 @@ def solve(
     """
     start = time.perf_counter()
     config = config or PlannerConfig()
-    if not isinstance(execute, int) or not 0 <= execute <= MAX_EXECUTIONS:
-        raise ValueError(f"execute must be an integer in [0, {MAX_EXECUTIONS}], got {execute!r}")
-    if replan and execute == 0:
-        raise ValueError("replan re-plans during executions: it needs execute > 0")
-    check_backend(backend, address, workers)
-    if replan and backend != "local":
-        raise ValueError("closed-loop executions (--replan) run with --backend local only")
+    check_solve_options(execute, replan, backend, address, workers)
     setup = prepare(scene, model_path, device)
     cabinet, goal = setup.scene, setup.goal
     searches = config.max_steps + config.restarts  # at most

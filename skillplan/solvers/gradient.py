@@ -19,12 +19,11 @@ from scipy import optimize
 from threadpoolctl import threadpool_limits
 from torch import Tensor
 
+from skillplan._options import DERIVATIVES as DERIVATIVES
+from skillplan._options import GRADIENT_BACKENDS as BACKENDS
 from skillplan._validation import check_choice, check_positive_int
 from skillplan.planning import Problem
 from skillplan.solvers.base import Progress, Solver, SolverResult
-
-BACKENDS = ("SLSQP", "trust-constr", "snopt", "ipopt")
-DERIVATIVES = ("central", "jacrev")
 
 # Step of the central differences relative to max(1, |x_i|). The fourth-order stencil
 # allows a step large enough that the rounding of the unscented moments (relative 1e-14

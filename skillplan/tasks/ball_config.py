@@ -6,9 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import torch
-
-from skillplan._validation import check_choice, check_covariance, check_positive_int
+from skillplan._checks import check_choice, check_covariance_rows, check_positive_int
 
 OBJECTIVES = ("kl", "ce", "logpdf", "deterministic")
 POINT_OBJECTIVES = ("logpdf", "deterministic")
@@ -138,19 +136,20 @@ class Config:
                 f"rollouts ({self.rollouts}) must be a multiple of goal_samples "
                 f"({self.goal_samples}): the {self.objective} planner splits them over its plans"
             )
-        low, high = torch.tensor(self.map_low), torch.tensor(self.map_high)
-        if low.shape != (2,) or high.shape != (2,) or not bool((high > low).all()):
+        low, high = self.map_low, self.map_high
+        if (
+            len(low) != 2
+            or len(high) != 2
+            or not all(h > lo for lo, h in zip(low, high, strict=True))
+        ):
             raise ValueError("map_low and map_high must be (x, y) corners with high > low")
-        check_covariance(
-            "goal_covariance", torch.tensor(self.goal_covariance, dtype=torch.float64), 2
-        )
+        check_covariance_rows("goal_covariance", self.goal_covariance, 2)
         points = {"goal_mean": self.goal_mean, "amplifier_center": self.amplifier_center}
         points.update({f"start_segment end {i}": p for i, p in enumerate(self.start_segment)})
         for name, point in points.items():
-            p = torch.tensor(point, dtype=torch.float64)
-            if p.shape != (2,) or not bool(torch.isfinite(p).all()):
+            if len(point) != 2 or not all(math.isfinite(v) for v in point):
                 raise ValueError(f"{name} must be a finite (x, y) pair, got {point!r}")
-            if not bool(((p >= low) & (p <= high)).all()):
+            if not all(lo <= v <= h for lo, v, h in zip(low, point, high, strict=True)):
                 raise ValueError(
                     f"{name} {tuple(point)} lies outside the map [{self.map_low}, {self.map_high}]"
                 )

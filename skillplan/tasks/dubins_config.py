@@ -4,17 +4,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import torch
-from torch import Tensor
+from skillplan._checks import check_choice, check_covariance_rows
+from skillplan._options import DERIVATIVES, LOSSES
+from skillplan._options import GRADIENT_BACKENDS as BACKENDS
+from skillplan.tasks.dubins_world import (
+    DEFAULT_PROJECTION,
+    DEFAULT_WORLD,
+    FINITE_SUPPORT,
+    GOALS,
+    REDUCED_WORLD,
+    DubinsWorld,
+    gmm_means,
+    goal_box,
+)
 
-from skillplan._validation import check_choice, check_covariance
-from skillplan.losses import LOSSES
-from skillplan.solvers.gradient import BACKENDS, DERIVATIVES
-from skillplan.tasks.dubins_goals import DEFAULT_PROJECTION, FINITE_SUPPORT, GOALS, box, gmm_modes
-from skillplan.tasks.dubins_map import DEFAULT_WORLD, REDUCED_WORLD, DubinsWorld
+if TYPE_CHECKING:
+    from torch import Tensor
 
 
 def _finite_tuple(name: str, value: Any, size: int) -> tuple[float, ...]:
@@ -165,12 +172,19 @@ class Config:
 
     @property
     def covariance(self) -> Tensor:
+        import torch
+
+        return torch.tensor(self.covariance_rows, dtype=torch.float64)
+
+    @property
+    def covariance_rows(self) -> tuple[tuple[float, ...], ...]:
+        """The Gaussian goal's covariance as numbers (the given one, else the world's)."""
         cov = self.world.goal_covariance if self.goal_covariance is None else self.goal_covariance
-        return torch.tensor(cov, dtype=torch.float64)
+        return tuple(tuple(row) for row in cov)
 
     def _check_start(self) -> None:
         x, y, _ = self.initial_state
-        if not bool(self.world.inside(np.array([x, y]))):
+        if not self.world.contains((x, y)):
             raise ValueError(f"start ({x}, {y}) lies outside the world bounds {self.world.bounds}")
         # Sigma points of N(start, v I) sit at +/- beta sqrt(v) along each axis.
         reach = self.beta * math.sqrt(self.initial_variance)
@@ -192,23 +206,16 @@ class Config:
     def _check_goal(self) -> None:
         center = self.center
         world = self.world
-        points = [np.array(center)]
+        points = [center]
         if self.goal in ("uniform", "truncated", "classifier"):
-            low, high = box(world, center)
-            points += [low.numpy(), high.numpy()]
+            points += goal_box(world, center)
         if self.goal == "gmm":
-            points += list(gmm_modes(world, center).numpy())
+            points += gmm_means(world, center)
         for p in points:
-            if not bool(world.inside(p)):
+            if not world.contains(p):
                 raise ValueError(
                     f"goal outside the world: point ({p[0]:.3g}, {p[1]:.3g}) of the "
                     f"{self.goal} goal lies outside the bounds {world.bounds}"
                 )
         if self.goal in ("gaussian", "truncated"):
-            try:
-                cov = self.covariance
-            except ValueError:
-                raise ValueError("goal_covariance must be 2x2") from None
-            if cov.shape != (2, 2):
-                raise ValueError(f"goal_covariance must be 2x2, got shape {tuple(cov.shape)}")
-            check_covariance("goal_covariance", cov, 2)
+            check_covariance_rows("goal_covariance", self.covariance_rows, 2)

@@ -36,18 +36,11 @@ from torch import Tensor
 from torch.distributions import Distribution
 
 from skillplan.distributions import GMM, Dirac, Gaussian, GoalClassifier, TruncatedGaussian, Uniform
-from skillplan.tasks.dubins_map import DubinsWorld
+from skillplan.tasks.dubins_world import DEFAULT_PROJECTION as DEFAULT_PROJECTION
+from skillplan.tasks.dubins_world import FINITE_SUPPORT as FINITE_SUPPORT
+from skillplan.tasks.dubins_world import GOALS as GOALS
+from skillplan.tasks.dubins_world import DubinsWorld, gmm_means, goal_box
 
-GOALS = ("uniform", "dirac", "gaussian", "truncated", "classifier", "gmm")
-FINITE_SUPPORT = ("uniform", "dirac", "truncated")
-DEFAULT_PROJECTION = {
-    "uniform": "M",
-    "dirac": "M",
-    "gaussian": "I",
-    "truncated": "M",
-    "classifier": "I",
-    "gmm": "I",
-}
 # Quasi-Monte Carlo points for the classifier region's probability.
 _QMC_POINTS = 4096
 
@@ -57,15 +50,14 @@ def _t(value: Any) -> Tensor:
 
 
 def box(world: DubinsWorld, center: tuple[float, float]) -> tuple[Tensor, Tensor]:
-    """Goal box ``(low [2], high [2])`` about ``center``."""
-    half = _t(world.goal_half_widths)
-    return _t(center) - half, _t(center) + half
+    """Goal box ``(low [2], high [2])`` about ``center`` (:func:`goal_box`)."""
+    low, high = goal_box(world, center)
+    return _t(low), _t(high)
 
 
 def gmm_modes(world: DubinsWorld, center: tuple[float, float]) -> Tensor:
-    """The two GMM means ``[2, 2]``: ``center -/+ (0, separation / 2)``."""
-    offset = _t([0.0, world.gmm_separation / 2])
-    return torch.stack([_t(center) - offset, _t(center) + offset])
+    """The two GMM means ``[2, 2]``: ``center -/+ (0, separation / 2)`` (:func:`gmm_means`)."""
+    return _t(gmm_means(world, center))
 
 
 def classifier_samples(

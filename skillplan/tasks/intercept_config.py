@@ -5,13 +5,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import torch
-from torch import Tensor
+from skillplan._checks import check_choice, check_positive_int
 
-from skillplan._validation import check_choice, check_positive_int
+if TYPE_CHECKING:
+    from torch import Tensor
 
-DTYPE = torch.float64
 Point = tuple[float, float]
 Disc = tuple[float, float, float]
 GOAL_SPACES = ("position", "state")
@@ -153,7 +153,9 @@ class Config:
 
 def obstacle_violation(config: Config) -> Callable[[Tensor], Tensor]:
     """``x [..., n] -> [..., k]``: ``r_k + agent_radius - ||p - c_k||`` (``<= 0`` clear)."""
-    discs = torch.tensor(config.obstacles, dtype=DTYPE).reshape(-1, 3)
+    import torch
+
+    discs = torch.tensor(config.obstacles, dtype=torch.float64).reshape(-1, 3)
     centres, radii = discs[:, :2], discs[:, 2] + config.agent_radius
 
     def fn(x: Tensor) -> Tensor:  # one hypot over [..., k]: faster than a norm over size 2

@@ -20,7 +20,7 @@ from skillplan.losses import kl_divergence
 from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import LinearDynamics, UnscentedTransform
 from skillplan.solvers import MPC, MPPI, Plan, horizon_from_divergence
-from skillplan.tasks.intercept_config import DTYPE, Config, obstacle_violation
+from skillplan.tasks.intercept_config import Config, obstacle_violation
 from skillplan.tasks.kalman import (
     double_integrator,
     kalman_predict,
@@ -28,6 +28,8 @@ from skillplan.tasks.kalman import (
     kalman_update,
     white_noise_acceleration,
 )
+
+DTYPE = torch.float64
 
 
 def adaptive_horizon(divergences: Sequence[float], config: Config) -> int:
