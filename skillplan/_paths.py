@@ -8,7 +8,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["DATA_DIR", "MODELS_DIR", "OBJECTS_DIR", "SCENES_DIR", "TRAINING_DIR", "scene_file"]
+__all__ = [
+    "DATA_DIR",
+    "DEFAULT_MODEL",
+    "MODELS_DIR",
+    "OBJECTS_DIR",
+    "SCENES_DIR",
+    "TRAINING_DIR",
+    "scene_file",
+]
 
 REPO_DIR = Path(__file__).resolve().parents[1]
 DATA_DIR = REPO_DIR / "data"
@@ -16,6 +24,8 @@ SCENES_DIR = DATA_DIR / "scenes"
 MODELS_DIR = DATA_DIR / "models"
 OBJECTS_DIR = DATA_DIR / "objects"
 TRAINING_DIR = REPO_DIR / "training"
+DEFAULT_MODEL = MODELS_DIR / "push-mdn3.safetensors"
+"""The shipped push model of the bottle (``skillplan solve``'s default for its scenes)."""
 
 
 def resolve_shipped(name_or_path: str | Path, directory: Path, what: str, option: str) -> Path:

@@ -32,10 +32,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
-from tqdm import tqdm
-
+from skillplan._paths import DEFAULT_MODEL
 from skillplan.backend import check_backend, ray_map, ray_runtime
 from skillplan.reproduce_rows import (
     arm_rows,
@@ -84,13 +81,16 @@ class Run:
 
 def _seed_all(seed: int) -> None:
     """Seed Python, NumPy and torch global generators, as ``skillplan.cli`` does per command."""
+    import numpy as np
+    import torch
+
     random.seed(seed)
     np.random.seed(seed % 2**32)  # noqa: NPY002 - trimesh samples from the global RNG
     torch.manual_seed(seed)
 
 
 def _dubins(quick: bool) -> list[Run]:
-    from skillplan.tasks import dubins
+    from skillplan.tasks.dubins_config import Config
 
     cases: list[tuple[str, dict[str, Any]]] = [
         ("uniform", {"goal": "uniform"}),
@@ -105,10 +105,12 @@ def _dubins(quick: bool) -> list[Run]:
     ]
     runs = []
     for case, settings in cases:
-        config = (dubins.Config.reduced if quick else dubins.Config)(**settings)
+        config = (Config.reduced if quick else Config)(**settings)
         args = ["plan", "dubins", *_flags(settings)] + (["--reduced"] if quick else [])
 
-        def execute(seed: int, config: dubins.Config = config) -> Report:
+        def execute(seed: int, config: Config = config) -> Report:
+            from skillplan.tasks import dubins
+
             return dubins.run(config, seed=seed)
 
         runs.append(Run("dubins", f"dubins/{case}", tuple(args), execute, dubins_rows(case)))
@@ -116,15 +118,17 @@ def _dubins(quick: bool) -> list[Run]:
 
 
 def _ball(quick: bool) -> list[Run]:
-    from skillplan.tasks import ball
+    from skillplan.tasks.ball_config import OBJECTIVES, Config
 
     runs = []
-    for objective in ball.OBJECTIVES:
-        config = (ball.Config.reduced if quick else ball.Config)(objective=objective, rollouts=500)
+    for objective in OBJECTIVES:
+        config = (Config.reduced if quick else Config)(objective=objective, rollouts=500)
         args = ["plan", "ball", "--objective", objective, "--rollouts", "500", "--no-progress"]
         args += ["--reduced"] if quick else []
 
-        def execute(seed: int, config: ball.Config = config) -> Report:
+        def execute(seed: int, config: Config = config) -> Report:
+            from skillplan.tasks import ball
+
             return ball.run(config, seed=seed)
 
         runs.append(Run("ball", f"ball/{objective}", tuple(args), execute, ball_rows(objective)))
@@ -132,38 +136,41 @@ def _ball(quick: bool) -> list[Run]:
 
 
 def _intercept(quick: bool) -> list[Run]:
-    from skillplan.tasks import intercept
+    from skillplan.tasks.intercept_config import Config
 
-    config = intercept.Config.reduced() if quick else intercept.Config()
+    config = Config.reduced() if quick else Config()
     seeds = 3 if quick else 10
     args = ["plan", "intercept", "--seeds", str(seeds), "--no-progress"]
     args += ["--reduced"] if quick else []
 
     def execute(seed: int) -> Report:
+        from skillplan.tasks import intercept
+
         return intercept.study(config, range(seed, seed + seeds))
 
     return [Run("intercept", "intercept/seeds", tuple(args), execute, intercept_rows)]
 
 
 def _arm(quick: bool) -> list[Run]:
-    from skillplan.tasks import arm
+    from skillplan.tasks.arm_config import Config, IKSettings, PlannerSettings
 
-    default = arm.Config()
+    planner, ik = PlannerSettings(), IKSettings()  # Config's defaults
     if quick:  # Config.reduced()'s planner and IK budgets, more poses and samples
         poses, trials, samples, iterations, num_samples, restarts = 10, 2, 50, 8, 64, 3
     else:
-        poses, trials, samples = default.object_poses, default.trials, default.samples
-        iterations, num_samples = default.planner.iterations, default.planner.num_samples
-        restarts = default.ik.restarts
-    config = arm.Config(
-        object_poses=poses,
-        trials=trials,
-        samples=samples,
-        planner=replace(default.planner, iterations=iterations, num_samples=num_samples),
-        ik=replace(default.ik, restarts=restarts),
-    )
+        poses, trials, samples = Config.object_poses, Config.trials, Config.samples
+        iterations, num_samples, restarts = planner.iterations, planner.num_samples, ik.restarts
 
     def execute(seed: int) -> Report:
+        from skillplan.tasks import arm
+
+        config = Config(  # built here: checking it loads the robot (torch)
+            object_poses=poses,
+            trials=trials,
+            samples=samples,
+            planner=replace(planner, iterations=iterations, num_samples=num_samples),
+            ik=replace(ik, restarts=restarts),
+        )
         return arm.run(config, seed=seed)
 
     options = {"object_poses": poses, "trials": trials, "samples": samples}
@@ -172,7 +179,7 @@ def _arm(quick: bool) -> list[Run]:
 
 
 def _e3(model: Path) -> list[Run]:
-    from skillplan.skills.checkpoint import read_card
+    from skillplan.skills.model_card import read_card
 
     def execute(seed: int) -> Report:
         return read_card(model)
@@ -181,8 +188,7 @@ def _e3(model: Path) -> list[Run]:
 
 
 def _solve(quick: bool, model: Path) -> list[Run]:
-    from skillplan.skills.planner import PlannerConfig
-    from skillplan.skills.solve import DEFAULT_MODEL, solve
+    from skillplan.skills.planner_config import PlannerConfig
 
     if quick:  # the settings of ``skillplan solve --reduced``
         config = PlannerConfig.reduced()
@@ -196,6 +202,8 @@ def _solve(quick: bool, model: Path) -> list[Run]:
         args += [] if model == DEFAULT_MODEL else ["--model", str(model)]
 
         def execute(seed: int, scene: str = scene) -> Report:
+            from skillplan.skills.solve import solve
+
             return solve(scene, model, config, execute=executions, seed=seed).report
 
         runs.append(Run("solve", f"solve/{scene}", tuple(args), execute, solve_rows(scene)))
@@ -209,8 +217,6 @@ def _flags(settings: dict[str, Any]) -> list[str]:
 
 def plan_runs(quick: bool, model: Path | None = None) -> list[Run]:
     """Every run of every experiment, in table order; ``model`` defaults to the shipped one."""
-    from skillplan.skills.solve import DEFAULT_MODEL
-
     model = DEFAULT_MODEL if model is None else Path(model)
     return [
         *_dubins(quick),
@@ -268,6 +274,8 @@ def _outcomes(
     progress: bool,
 ) -> dict[str, Outcome]:
     """Every run's outcome, in this process one after another or as Ray tasks."""
+    from tqdm import tqdm
+
     bar = tqdm(total=len(runs), desc="reproduce", unit="run", disable=not progress)
     outcomes: dict[str, Outcome] = {}
     if backend == "ray":

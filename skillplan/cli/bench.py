@@ -6,6 +6,8 @@ from typing import Annotated
 
 import typer
 
+from skillplan._paths import scene_file
+from skillplan._schema import read_toml
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     JsonOption,
@@ -16,6 +18,7 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.tasks import TASKS, check_task, get_task
 
 
 @bench_app.command("core")
@@ -28,9 +31,9 @@ def core(
 
     Example: skillplan bench core --json bench-core.json
     """
+    check_outputs({"--json": json_path})
     from skillplan.bench import bench_core
 
-    check_outputs({"--json": json_path})
     seed_everything(seed)
     report = bench_core(quick=quick, seed=seed, phase=lambda label: typer.echo(label, err=True))
     emit(report, json_path, summaries.timings(report))
@@ -51,14 +54,14 @@ def plan(
 
     Example: skillplan bench plan --task dubins --task ball --json bench-plan.json
     """
+    check_outputs({"--json": json_path})
+    names = [check_task(name) for name in task or list(TASKS)]  # unknown names fail first
     import torch
 
     from skillplan.bench import load_average
-    from skillplan.tasks import TASKS, get_task
 
-    check_outputs({"--json": json_path})
     seed_everything(seed)
-    modules = {name: get_task(name) for name in task or list(TASKS)}  # unknown names fail first
+    modules = {name: get_task(name) for name in names}
     load_before = load_average()
     report = {name: module.benchmark(quick=quick) for name, module in modules.items()}
     report = {
@@ -81,9 +84,10 @@ def solve(
 
     Example: skillplan bench solve --json bench-solve.json
     """
+    check_outputs({"--json": json_path})
+    read_toml(scene_file(scene), "scene")  # a missing or unreadable scene, before torch loads
     from skillplan.skills.solve_bench import bench_solve
 
-    check_outputs({"--json": json_path})
     seed_everything(seed)
     if quick:
         report = bench_solve(

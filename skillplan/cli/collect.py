@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from skillplan._checks import check_positive_int
+from skillplan.backend import check_backend
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
@@ -21,6 +23,10 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.skills.collect_spec import CollectSpec, check_collect_options
+from skillplan.skills.object_spec import load_object
+from skillplan.skills.push_sampling import PushSampling
+from skillplan.skills.scene_config import SceneConfig
 
 
 @app.command("collect")
@@ -79,15 +85,8 @@ def collect(
 
       skillplan collect --out data/push-100k --pushes 100000 --backend ray --address auto
     """
-    from skillplan.skills.collect import CollectSpec
-    from skillplan.skills.collect import collect as run_collect
-    from skillplan.skills.object_geometry import ObjectGeometry
-    from skillplan.skills.sampling import PushSampling
-    from skillplan.skills.scene import SceneConfig
-
     check_outputs({"--out": out, "--json": json_path, "--rerun": rerun}, directories=("--out",))
-    seed_everything(seed)
-    obj = ObjectGeometry.load(object_file).spec  # one-line errors before any work
+    obj = load_object(object_file)  # its name, file and TOML; the mesh is read below
     spec = CollectSpec(
         pushes=pushes,
         seed=seed,
@@ -95,6 +94,12 @@ def collect(
         shard_size=shard_size,
         scene=SceneConfig(pusher=pusher, object=obj, sampling=PushSampling(focus=focus)),
     )
+    check_collect_options(backend, address, workers)
+    from skillplan.skills.collect import collect as run_collect
+    from skillplan.skills.object_geometry import ObjectGeometry
+
+    seed_everything(seed)
+    ObjectGeometry.load(obj)  # the mesh: one-line errors before any work
     report = run_collect(
         out,
         spec,
@@ -138,14 +143,17 @@ def bench_collect(
 
       skillplan bench collect --backend ray --pushes 400 --workers 2 --repeats 3
     """
-    from skillplan.backend import check_backend
-    from skillplan.skills.collect import benchmark, benchmark_backends
-
     check_outputs({"--json": json_path})
-    seed_everything(seed)
     if reduced:
         pushes, repeats = min(pushes, 100), 1
     if check_backend(backend) == "ray":
+        check_positive_int("repeats", repeats)
+    check_positive_int("workers", workers)
+    CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))  # as the runs
+    from skillplan.skills.collect import benchmark, benchmark_backends
+
+    seed_everything(seed)
+    if backend == "ray":
         report = benchmark_backends(pushes, workers, repeats, pusher, seed)
     else:
         report = benchmark(pushes=pushes, workers=workers, pusher=pusher, seed=seed)

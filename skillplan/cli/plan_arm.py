@@ -19,6 +19,7 @@ from skillplan.cli.common import (
     SeedOption,
     WorkersOption,
     check_device,
+    check_device_name,
     check_outputs,
     emit,
     parse_numbers,
@@ -26,6 +27,7 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.tasks.arm_config import Config, IKSettings, PlannerSettings
 
 
 @plan_app.command("arm")
@@ -82,15 +84,11 @@ def arm(
         skillplan plan arm --reduced --no-progress
         skillplan plan arm --object-poses 1 --object-pose 0.6,0,0.019,0,0.7071068,0,0.7071068
     """
-    from skillplan.devices import check_recording
-    from skillplan.tasks import arm as task
-
     check_outputs({"--json": json_path, "--rerun": rerun})
-    dev = check_device(device)
-    check_recording(dev, rerun)
-    defaults = task.Config()
-    planner = replace(
-        defaults.planner,
+    check_device_name(device)
+    check_backend(backend, address, workers, device)
+    planner = replace(  # Config's defaults: PlannerSettings() and IKSettings()
+        PlannerSettings(),
         iterations=iterations,
         num_samples=num_samples,
         horizon=horizon,
@@ -98,19 +96,23 @@ def arm(
         final_variance=final_variance,
         seeding=seeding,
     )
-    config = task.Config(
+    config = Config(  # the plain values first, then the robot and the goal (torch)
         object_poses=object_poses,
         trials=trials,
         samples=samples,
         object_pose=parse_numbers("--object-pose", object_pose, 7),
         planner=planner,
-        ik=replace(defaults.ik, restarts=ik_restarts),
+        ik=replace(IKSettings(), restarts=ik_restarts),
     )
     if reduced:
         pose = config.object_pose
-        config = replace(task.Config.reduced(), object_pose=pose, object_poses=1 if pose else 2)
+        config = replace(Config.reduced(), object_pose=pose, object_poses=1 if pose else 2)
+    from skillplan.devices import check_recording
+    from skillplan.tasks import arm as task
+
+    dev = check_device(device)
+    check_recording(dev, rerun)
     seed_everything(seed)
-    check_backend(backend, address, workers, dev)
     report = task.run(
         config,
         seed=seed,

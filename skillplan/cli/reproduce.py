@@ -63,7 +63,7 @@ def reproduce(
 
       skillplan reproduce --backend ray --address auto --json reproduce-paper.json
     """
-    from skillplan.reproduce import markdown_table
+    from skillplan.reproduce import markdown_table  # the runs import their tasks when they run
     from skillplan.reproduce import reproduce as run_reproduce
 
     check_outputs({"--json": json_path})

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan._paths import TRAINING_DIR
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
@@ -14,9 +15,14 @@ from skillplan.cli.common import (
     SeedOption,
     app,
     check_device,
+    check_device_name,
     check_outputs,
     emit,
+    seed_everything,
 )
+from skillplan.skills.model_card import card_path
+from skillplan.skills.model_spec import ModelSpec
+from skillplan.skills.train_config import load_config
 
 
 def _collect_command(manifest: dict, data: Path) -> str:
@@ -85,14 +91,6 @@ def train(
       skillplan train --data /tmp/push-40k --model regressor
       --config regressor --out /tmp/reg.safetensors --force
     """
-    from skillplan._paths import TRAINING_DIR
-    from skillplan.cli.common import seed_everything
-    from skillplan.skills.checkpoint import card_path, save_model
-    from skillplan.skills.dataset import read_manifest
-    from skillplan.skills.models import ModelSpec
-    from skillplan.skills.train import load_config
-    from skillplan.skills.train import train as run_train
-
     if components is None:
         components = 1 if model == "regressor" else 3
     if config is None:  # the shipped config of the architecture, where there is one
@@ -100,14 +98,20 @@ def train(
         config = name if (TRAINING_DIR / f"{name}.toml").is_file() else None
     options, train_config = load_config(config)
     spec = ModelSpec(kind=model, components=components, **options)
-    dev = check_device(device)
+    check_device_name(device)
     if out.suffix != ".safetensors":
         raise ValueError(f"--out must name a .safetensors file, got {out}")
     for path in (out, card_path(out)):
         if path.exists() and not force:
             raise ValueError(f"{path} exists; pass --force to overwrite it")
     check_outputs({"--out": out, "the card of --out": card_path(out), "--json": json_path})
+    from skillplan.skills.dataset import read_manifest  # NumPy, not torch
+
     manifest = read_manifest(data)
+    from skillplan.skills.checkpoint import save_model
+    from skillplan.skills.train import train as run_train
+
+    dev = check_device(device)
     seed_everything(seed)
     trained, report = run_train(data, spec, train_config, seed=seed, device=dev, progress=progress)
     command = (

@@ -27,7 +27,6 @@ import platform
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -35,9 +34,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from skillplan import __version__
-from skillplan._validation import check_nonnegative_int, check_positive_int
-from skillplan.backend import check_backend, ray_runtime
+from skillplan._checks import check_positive_int
+from skillplan.backend import ray_runtime
 from skillplan.io import atomic_write_json
+from skillplan.skills.collect_spec import CollectSpec, check_collect_options
 from skillplan.skills.dataset import (
     COLUMNS,
     FORMAT,
@@ -59,106 +59,9 @@ from skillplan.skills.object_geometry import ObjectGeometry
 from skillplan.skills.objects import load_mesh, write_exact_obj, write_object_toml
 from skillplan.skills.sampling import push_seed
 from skillplan.skills.scene import SceneConfig
-from skillplan.skills.simulate import GENERATOR, Job, run_jobs, simulate_bare
+from skillplan.skills.simulate import run_jobs, simulate_bare
 
 __all__ = ["CollectSpec", "benchmark", "benchmark_backends", "collect", "fingerprint"]
-
-
-ROW_BYTES = sum(np.dtype(d).itemsize * int(np.prod(shape)) for d, shape, _ in COLUMNS.values())
-"""Bytes of one dataset row (the columns of :data:`~skillplan.skills.dataset.COLUMNS`)."""
-MAX_ROWS = 10**8
-"""Most rows in a dataset: ``train`` loads all of them (28 GB of columns at the bound,
-the shipped model's data are 360,000 rows)."""
-MAX_SHARD_ROWS = 10**6
-"""Most rows in one shard, built in a worker's memory before it is written (280 MB)."""
-
-
-@dataclass(frozen=True)
-class CollectSpec:
-    """The identity of a dataset: what to collect (not how: workers are free).
-
-    Attributes:
-        pushes: number of simulated push instances.
-        seed: dataset seed; push ``i`` uses ``push_seed(seed, i)``.
-        noops: no-op rows per push instance (App. E.4: N = 5).
-        shard_size: pushes per shard.
-        val_every: every ``val_every``-th shard is validation data.
-        scene: the scene, push distribution and simulator settings.
-    """
-
-    pushes: int
-    seed: int = 0
-    noops: int = 5
-    shard_size: int = 200
-    val_every: int = 10
-    scene: SceneConfig = field(default_factory=SceneConfig)
-
-    def __post_init__(self) -> None:
-        check_positive_int("pushes", self.pushes)
-        check_positive_int("shard_size", self.shard_size)
-        check_positive_int("val_every", self.val_every)
-        check_nonnegative_int("noops", self.noops)
-        check_nonnegative_int("seed", self.seed)
-        rows = self.pushes * (1 + self.noops)
-        if rows > MAX_ROWS:
-            raise ValueError(
-                f"pushes x (1 + noops) = {rows:.3g} rows exceed {MAX_ROWS:.0e}: train holds "
-                f"every row in memory ({ROW_BYTES} B each, {MAX_ROWS * ROW_BYTES / 1e9:.0f} GB "
-                "at the bound)"
-            )
-        shard_rows = min(self.shard_size, self.pushes) * (1 + self.noops)
-        if shard_rows > MAX_SHARD_ROWS:
-            raise ValueError(
-                f"shard_size x (1 + noops) = {shard_rows:.3g} rows exceed {MAX_SHARD_ROWS:.0e} "
-                "per shard: a worker builds its shard in memory; use a smaller --shard-size"
-            )
-
-    @property
-    def num_shards(self) -> int:
-        return -(-self.pushes // self.shard_size)
-
-    def shard_range(self, index: int) -> range:
-        """Push indices of shard ``index``."""
-        first = index * self.shard_size
-        return range(first, min(self.pushes, first + self.shard_size))
-
-    def job(self, index: int) -> Job:
-        """The simulation job of shard ``index``."""
-        indices = tuple(self.shard_range(index))
-        seeds = tuple(push_seed(self.seed, i) for i in indices)
-        return Job(index, indices, seeds, self.noops)
-
-    def identity(self) -> dict[str, Any]:
-        """Everything that fixes the dataset's content (hashed into the fingerprint).
-
-        The object enters by its identity (:meth:`SceneConfig.identity`): mesh
-        content and physical properties, not its file's path.
-        """
-        scene = self.scene.identity()
-        if scene["sampling"]["focus"] == 0:  # as before focusing existed: same fingerprints
-            for key in _FOCUS_KEYS:
-                del scene["sampling"][key]
-        identity = {
-            "schema_version": SCHEMA_VERSION,
-            "generator": GENERATOR,
-            "seed": self.seed,
-            "pushes": self.pushes,
-            "noops_per_push": self.noops,
-            "shard_size": self.shard_size,
-            "val_every": self.val_every,
-            "scene": scene,
-        }
-        if "bottle" in scene:  # as before objects were files: same fingerprints
-            identity["bottle_mesh_sha256"] = ObjectGeometry.load(self.scene.object).digest
-        return identity
-
-    def report(self) -> dict[str, Any]:
-        """The spec as JSON data (the object by its identity)."""
-        plain = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "scene"}
-        return {**plain, "scene": self.identity()["scene"]}
-
-
-_FOCUS_KEYS = ("focus", "focus_angle_deg", "focus_offset")
 
 
 def fingerprint(spec: CollectSpec) -> str:
@@ -327,9 +230,7 @@ def collect(
         ValueError: bad arguments, or a Ray cluster that cannot be reached.
         WorkerLostError: a shard's worker died more than ``MAX_RETRIES`` times.
     """
-    check_backend(backend, address, workers)
-    if workers is not None:
-        check_positive_int("workers", workers)
+    check_collect_options(backend, address, workers)
     root = Path(out)
     fp = fingerprint(spec)
     done = _existing_shards(root, spec, fp, resume)

@@ -49,6 +49,7 @@ from torch import Tensor
 
 from skillplan.skills import se3
 from skillplan.skills.contact import segment_clearance
+from skillplan.skills.feature_names import FEATURE_NAMES, NUM_FEATURES
 
 __all__ = [
     "FEATURE_FLOORS",
@@ -59,18 +60,6 @@ __all__ = [
     "push_features",
     "push_line",
 ]
-
-_POSE = ("x", "y", "z", "r00", "r01", "r10", "r11", "r20", "r21")
-FEATURE_NAMES = (
-    *("z", "up_x", "up_y", "up_z"),
-    *(f"start_{k}" for k in _POSE),
-    *(f"end_{k}" for k in _POSE),
-    "clearance",
-    *("offset_x", "offset_y", "offset_z", "lead", "length"),
-)
-"""Names of the features, in order (``up = R^T e_z``; ``rij``: 6D rotation entries)."""
-
-NUM_FEATURES = len(FEATURE_NAMES)
 
 _POSE_FLOORS = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1)
 FEATURE_FLOORS = (0.01, 0.1, 0.1, 0.1, *_POSE_FLOORS, *_POSE_FLOORS, 0.01, *(0.01,) * 5)

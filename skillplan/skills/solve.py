@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from skillplan._paths import MODELS_DIR
+from skillplan._paths import DEFAULT_MODEL, MODELS_DIR
 from skillplan._schema import read_json
 from skillplan.skills.cabinet import CabinetScene, load_scene
 from skillplan.skills.checkpoint import card_path, load_model, read_card
@@ -42,8 +42,6 @@ __all__ = [
     "shipped_model",
     "solve",
 ]
-
-DEFAULT_MODEL = MODELS_DIR / "push-mdn3.safetensors"
 
 
 @dataclass

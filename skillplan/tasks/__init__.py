@@ -19,8 +19,13 @@ from types import ModuleType
 TASKS = ("dubins", "ball", "intercept", "arm")
 
 
-def get_task(name: str) -> ModuleType:
-    """Import a task module by registry name."""
+def check_task(name: str) -> str:
+    """Refuse a name that is not in the registry (without importing any task)."""
     if name not in TASKS:
         raise ValueError(f"unknown task {name!r}; expected one of {', '.join(TASKS)}")
-    return importlib.import_module(f"skillplan.tasks.{name}")
+    return name
+
+
+def get_task(name: str) -> ModuleType:
+    """Import a task module by registry name."""
+    return importlib.import_module(f"skillplan.tasks.{check_task(name)}")

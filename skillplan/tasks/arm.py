@@ -36,37 +36,33 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import statistics
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import scipy.stats
 import torch
 from tqdm import tqdm
 
-from skillplan._validation import check_choice, check_positive_int
 from skillplan.backend import check_backend, fan_out
 from skillplan.bench import interleaved
 from skillplan.devices import check_recording, on_device, seeded_generator
 from skillplan.distributions import PoseMixture
-from skillplan.tasks.arm_goal import (
-    SUGAR_BOX_DIMS,
-    Table,
-    check_object_pose,
-    grasp_mixture,
-    random_object_poses,
-)
+from skillplan.tasks.arm_config import SEEDINGS as SEEDINGS
+from skillplan.tasks.arm_config import START_CONFIG as START_CONFIG
+from skillplan.tasks.arm_config import SUGAR_BOX_DIMS as SUGAR_BOX_DIMS
+from skillplan.tasks.arm_config import Config as Config
+from skillplan.tasks.arm_config import IKSettings as IKSettings
+from skillplan.tasks.arm_config import PlannerSettings as PlannerSettings
+from skillplan.tasks.arm_config import Table as Table
+from skillplan.tasks.arm_goal import grasp_mixture, random_object_poses
 from skillplan.tasks.arm_kinematics import PALM_OFFSET, KukaIiwa
 from skillplan.tasks.arm_planner import (
-    SEEDINGS,
-    PlannerSettings,
     component_distances,
     execute,
     plan_reach,
 )
-from skillplan.tasks.arm_study import IKSettings, Reachability, reachability_study
+from skillplan.tasks.arm_study import Reachability, reachability_study
 
 PAPER = {
     "unreachable_samples_mean": 39.53,
@@ -76,91 +72,6 @@ PAPER = {
     "reached_reachable_component_pct_mean": 96.4,
     "reached_reachable_component_pct_std": 2.059,
 }
-START_CONFIG = (0.0, 0.3, 0.0, -1.6, 0.0, 1.2, 0.0)
-"""Joint angles of the start pose: palm 0.43 m above the table centre, facing down."""
-
-
-@dataclass(frozen=True)
-class Config:
-    """Arm-reaching settings; defaults are the paper's (Sec. 8.4, App. D.4).
-
-    Attributes:
-        object_poses: random object poses (paper: 100).
-        trials: planner seeds per object pose (paper: 10).
-        samples: goal samples per pose and per component in the study (paper: 100).
-        object_pose: optional user pose ``(x, y, z, qx, qy, qz, qw)`` of the box
-            instead of random poses (needs ``object_poses == 1``); it must rest
-            on a face on the table, with a unit quaternion.
-        start_config: the arm's initial joint angles.
-        planner: belief, bounds and MPPI settings.
-        ik: the IK reachability protocol.
-        table: table top and the region object poses are drawn from.
-        dims: box edges (YCB 004 sugar box); pregrasp_distance, position_std,
-            concentrations: the goal mixture (:func:`grasp_mixture`).
-        reach_quantile: chi^2_6 quantile of the "reached a component" region.
-    """
-
-    object_poses: int = 100
-    trials: int = 10
-    samples: int = 100
-    object_pose: tuple[float, ...] | None = None
-    start_config: tuple[float, ...] = START_CONFIG
-    planner: PlannerSettings = field(default_factory=PlannerSettings)
-    ik: IKSettings = field(default_factory=IKSettings)
-    table: Table = field(default_factory=Table)
-    dims: tuple[float, float, float] = SUGAR_BOX_DIMS
-    pregrasp_distance: float = 0.08
-    position_std: float = 0.01
-    concentrations: tuple[float, float, float] = (400.0, 400.0, 100.0)
-    reach_quantile: float = 0.99
-
-    def __post_init__(self) -> None:
-        for name in ("object_poses", "trials", "samples"):
-            check_positive_int(name, getattr(self, name))
-        for name in ("horizon", "iterations", "num_samples", "starts_kept", "seed_ik_restarts"):
-            check_positive_int(f"planner.{name}", getattr(self.planner, name))
-        check_choice("planner.seeding", self.planner.seeding, SEEDINGS)
-        check_positive_int("ik.restarts", self.ik.restarts)
-        check_positive_int("ik.iterations", self.ik.iterations)
-        p = self.planner
-        positive = {
-            "planner.init_variance": p.init_variance,
-            "planner.final_variance": p.final_variance,
-            "planner.temperature": p.temperature,
-            "planner.max_joint_step": p.max_joint_step,
-            "planner.initial_joint_std": p.initial_joint_std,
-            "planner.process_noise_std": p.process_noise_std,
-            "planner.sigma_beta": p.sigma_beta,
-            "ik.position_tol": self.ik.position_tol,
-            "ik.angle_tol": self.ik.angle_tol,
-        }
-        for name, value in positive.items():
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be positive, got {value}")
-        if p.sigma_beta**2 < 7:
-            raise ValueError("planner.sigma_beta must be >= sqrt(7) (non-negative centre weight)")
-        if len(self.start_config) != 7:
-            raise ValueError(f"start_config needs 7 joint angles, got {len(self.start_config)}")
-        robot_limits = KukaIiwa()
-        q0 = torch.tensor(self.start_config, dtype=torch.float64)
-        if not bool(robot_limits.within_limits(q0)):
-            raise ValueError("start_config violates the joint limits")
-        if not 0 < self.reach_quantile < 1:
-            raise ValueError(f"reach_quantile must lie in (0, 1), got {self.reach_quantile}")
-        if self.object_pose is not None:
-            if len(self.object_pose) != 7:
-                raise ValueError("object_pose must be (x, y, z, qx, qy, qz, qw)")
-            if self.object_poses != 1:
-                raise ValueError("object_pose fixes one object pose: set object_poses to 1")
-            pose = torch.tensor(self.object_pose, dtype=torch.float64)
-            check_object_pose(pose[:3], pose[3:], self.table, self.dims)
-        grasp_mixture(self.dims, self.pregrasp_distance, self.position_std, self.concentrations)
-
-    @classmethod
-    def reduced(cls) -> Config:
-        """2 object poses x 1 trial, 20 samples, small MPPI and IK budgets (tests)."""
-        planner = PlannerSettings(iterations=8, num_samples=64)
-        return cls(object_poses=2, trials=1, samples=20, planner=planner, ik=IKSettings(restarts=3))
 
 
 def _std(values: list[float]) -> float:

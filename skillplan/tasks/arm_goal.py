@@ -16,7 +16,6 @@ random position in the table's region, with a uniformly random yaw.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import roma
 import torch
@@ -25,28 +24,11 @@ from torch import Tensor
 from skillplan._validation import check_event_vector, check_unit_quaternion
 from skillplan.distributions import Bingham, Gaussian, PoseGaussianBingham, PoseMixture
 from skillplan.distributions.pose import quaternion_left_matrix
-
-SUGAR_BOX_DIMS = (0.038, 0.089, 0.175)
-"""YCB 004_sugar_box bounding box, metres, along the object frame's x, y, z."""
+from skillplan.tasks.arm_config import SUGAR_BOX_DIMS as SUGAR_BOX_DIMS
+from skillplan.tasks.arm_config import Table as Table
 
 FACE_NORMALS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
 """Outward normals of the box faces in the object frame; component ``k`` faces normal ``k``."""
-
-
-@dataclass(frozen=True)
-class Table:
-    """A horizontal table top ``z = height`` over ``x_range x y_range`` (robot base frame)."""
-
-    height: float = 0.0
-    x_range: tuple[float, float] = (0.4, 0.8)
-    y_range: tuple[float, float] = (-0.4, 0.4)
-
-    def __post_init__(self) -> None:
-        for name, (lo, hi) in (("x_range", self.x_range), ("y_range", self.y_range)):
-            if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
-                raise ValueError(f"table {name} must be finite with high > low, got {(lo, hi)}")
-        if not math.isfinite(self.height):
-            raise ValueError("table height must be finite")
 
 
 def grasp_mixture(

@@ -22,8 +22,6 @@ alone decides) or ``"none"`` (the paper's single start from zero actions).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor
 
@@ -32,7 +30,8 @@ from skillplan.distributions import PoseMixture
 from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import Dynamics, GaussianBelief, UnscentedTransform
 from skillplan.solvers import MPPI, Plan
-from skillplan.tasks.arm_goal import Table
+from skillplan.tasks.arm_config import SEEDINGS as SEEDINGS
+from skillplan.tasks.arm_config import PlannerSettings, Table
 from skillplan.tasks.arm_ik import solve_ik
 from skillplan.tasks.arm_kinematics import NUM_JOINTS, KukaIiwa
 
@@ -57,25 +56,6 @@ class ArmDynamics(Dynamics):
         return self.noise.expand(*x.shape, NUM_JOINTS)
 
 
-@dataclass(frozen=True)
-class PlannerSettings:
-    """The belief, bounds and solver of the reach (paper App. D.4 for MPPI)."""
-
-    horizon: int = 10
-    iterations: int = 30
-    num_samples: int = 500
-    init_variance: float = 0.002
-    final_variance: float = 0.0001
-    temperature: float = 1.0
-    max_joint_step: float = 0.25
-    initial_joint_std: float = 0.002
-    process_noise_std: float = 0.001
-    sigma_beta: float = 3.0
-    seeding: str = "reachable"
-    starts_kept: int = 1
-    seed_ik_restarts: int = 3
-
-
 def reach_problem(
     robot: KukaIiwa, goal: PoseMixture, q0: Tensor, table: Table, settings: PlannerSettings
 ) -> Problem:
@@ -98,9 +78,6 @@ def reach_problem(
         propagator=UnscentedTransform(settings.sigma_beta),
         loss_method="sigma_points",
     )
-
-
-SEEDINGS = ("reachable", "modes", "none")
 
 
 def seed_sequences(

@@ -19,19 +19,10 @@ from torch import Tensor
 from tqdm import tqdm
 
 from skillplan.distributions import PoseMixture
-from skillplan.tasks.arm_goal import Table
+from skillplan.tasks.arm_config import IKSettings as IKSettings
+from skillplan.tasks.arm_config import Table
 from skillplan.tasks.arm_ik import solve_ik
 from skillplan.tasks.arm_kinematics import KukaIiwa
-
-
-@dataclass
-class IKSettings:
-    """IK protocol: attempts, LM iterations and the FK success tolerance."""
-
-    restarts: int = 10
-    iterations: int = 100
-    position_tol: float = 1e-3
-    angle_tol: float = 1e-2
 
 
 @dataclass
