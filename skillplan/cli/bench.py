@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -102,3 +103,31 @@ def solve(
     else:
         report = bench_solve(scene, seed=seed)
     emit(report, json_path, summaries.timings(report))
+
+
+@bench_app.command("cli")
+def cli(
+    repeats: Annotated[int, typer.Option(help="Turns over all cases (medians).")] = 5,
+    before: Annotated[
+        Path | None,
+        typer.Option(
+            help="Another source tree (e.g. git archive OLD | tar -x -C DIR) timed in the "
+            "same turns.",
+            metavar="DIR",
+        ),
+    ] = None,
+    quick: Annotated[
+        bool, reduced_option("One turn, the root --help and the argument errors only")
+    ] = False,
+    json_path: JsonOption = None,
+) -> None:
+    """Start-up times: --help of every command and argument errors, each in a fresh process.
+
+    Example: skillplan bench cli --before /tmp/cli-before --json bench-cli.json
+    """
+    from skillplan.cli import app
+    from skillplan.cli.startup_bench import bench_cli
+
+    check_outputs({"--json": json_path})
+    report = bench_cli(app, repeats=repeats, quick=quick, before=before)
+    emit(report, json_path, summaries.startup(report))

@@ -170,3 +170,25 @@ def timings(report: Report, name: str = "") -> list[str]:
         if isinstance(v, dict):
             lines += timings(v, f"{name}.{k}" if name else k)
     return lines
+
+
+def startup(report: Report) -> list[str]:
+    """``bench cli``: a table of the cases' median times (and ``--before``'s), the maxima."""
+    before = report["before"] is not None
+    columns = ["command", "exit", *(["before (s)", "now (s)", "ratio"] if before else ["s"])]
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for label, case in report["cases"].items():
+        cells = [f"`{label}`", str(case["exit_code"])]
+        if before:
+            cells += [f"{case['before_median_s']:.2f}", f"{case['median_s']:.2f}"]
+            cells.append(f"{case['ratio']:.1f}x")
+        else:
+            cells.append(f"{case['median_s']:.2f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    load = report["load_average"]
+    lines.append(
+        f"--help at most {report['help_max_s']:.2f} s, argument errors at most "
+        f"{report['error_max_s']:.2f} s; medians of {report['repeats']} turn(s), load "
+        f"{load['before'][0]} before, {load['after'][0]} after"
+    )
+    return lines
