@@ -7,8 +7,6 @@ from typing import Annotated
 
 import typer
 
-from skillplan._paths import scene_file
-from skillplan._schema import read_toml
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     JsonOption,
@@ -19,7 +17,6 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
-from skillplan.tasks import TASKS, check_task, get_task
 
 
 @bench_app.command("core")
@@ -55,6 +52,8 @@ def plan(
 
     Example: skillplan bench plan --task dubins --task ball --json bench-plan.json
     """
+    from skillplan.tasks import TASKS, check_task, get_task
+
     check_outputs({"--json": json_path})
     names = [check_task(name) for name in task or list(TASKS)]  # unknown names fail first
     import torch
@@ -85,6 +84,9 @@ def solve(
 
     Example: skillplan bench solve --json bench-solve.json
     """
+    from skillplan._paths import scene_file
+    from skillplan._schema import read_toml
+
     check_outputs({"--json": json_path})
     read_toml(scene_file(scene), "scene")  # a missing or unreadable scene, before torch loads
     from skillplan.skills.solve_bench import bench_solve

@@ -7,8 +7,6 @@ from typing import Annotated
 
 import typer
 
-from skillplan._checks import check_positive_int
-from skillplan.backend import check_backend
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
@@ -23,10 +21,6 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
-from skillplan.skills.collect_spec import CollectSpec, check_collect_options
-from skillplan.skills.object_spec import load_object
-from skillplan.skills.push_sampling import PushSampling
-from skillplan.skills.scene_config import SceneConfig
 
 
 @app.command("collect")
@@ -85,6 +79,11 @@ def collect(
 
       skillplan collect --out data/push-100k --pushes 100000 --backend ray --address auto
     """
+    from skillplan.skills.collect_spec import CollectSpec, check_collect_options
+    from skillplan.skills.object_spec import load_object
+    from skillplan.skills.push_sampling import PushSampling
+    from skillplan.skills.scene_config import SceneConfig
+
     check_outputs({"--out": out, "--json": json_path, "--rerun": rerun}, directories=("--out",))
     obj = load_object(object_file)  # its name, file and TOML; the mesh is read below
     spec = CollectSpec(
@@ -143,6 +142,11 @@ def bench_collect(
 
       skillplan bench collect --backend ray --pushes 400 --workers 2 --repeats 3
     """
+    from skillplan._checks import check_positive_int
+    from skillplan.backend import check_backend
+    from skillplan.skills.collect_spec import CollectSpec
+    from skillplan.skills.scene_config import SceneConfig
+
     check_outputs({"--json": json_path})
     if reduced:
         pushes, repeats = min(pushes, 100), 1

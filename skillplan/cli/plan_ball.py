@@ -24,7 +24,6 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
-from skillplan.tasks.ball_config import Config
 
 
 @plan_app.command("ball")
@@ -81,6 +80,8 @@ def ball(
 
       skillplan plan ball --goal-center 10,0.5 --goal-cov 0.04,0,0,0.01
     """
+    from skillplan.tasks.ball_config import Config
+
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
     settings: dict[str, Any] = {

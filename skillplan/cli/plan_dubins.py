@@ -25,7 +25,6 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
-from skillplan.tasks.dubins_config import Config
 
 
 @plan_app.command("dubins")
@@ -94,6 +93,8 @@ def dubins(
 
       skillplan plan dubins --goal uniform --backend snopt
     """
+    from skillplan.tasks.dubins_config import Config
+
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
     cov = parse_numbers("--goal-cov", goal_cov, 4)

@@ -25,7 +25,6 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
-from skillplan.tasks.intercept_config import Config
 
 
 @plan_app.command("intercept")
@@ -88,6 +87,8 @@ def intercept(
 
       skillplan plan intercept --reduced --no-progress
     """
+    from skillplan.tasks.intercept_config import Config
+
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
     if seeds < 1:

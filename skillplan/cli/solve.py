@@ -9,8 +9,6 @@ from typing import Annotated
 
 import typer
 
-from skillplan._paths import scene_file
-from skillplan._schema import read_toml
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
@@ -29,9 +27,6 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
-from skillplan.skills.model_card import checkpoint_file
-from skillplan.skills.planner_config import PlannerConfig
-from skillplan.skills.solve_options import check_solve_options
 
 
 @contextmanager
@@ -138,6 +133,12 @@ def solve(
 
       skillplan solve --device cuda --execute 50
     """
+    from skillplan._paths import scene_file
+    from skillplan._schema import read_toml
+    from skillplan.skills.model_card import checkpoint_file, read_card
+    from skillplan.skills.planner_config import PlannerConfig
+    from skillplan.skills.solve_options import check_solve_options
+
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
     if max_steps < 1:
@@ -163,8 +164,8 @@ def solve(
         )
     check_solve_options(execute, replan, backend, address, workers)
     read_toml(scene_file(scene), "scene")  # a missing or unreadable scene, before torch loads
-    if model is not None:
-        checkpoint_file(model)
+    if model is not None:  # the file and its card; the weights are checked when loaded
+        read_card(checkpoint_file(model))
     from skillplan.skills.solve import solve as run_solve
 
     dev = check_device(device)

@@ -7,7 +7,6 @@ from typing import Annotated
 
 import typer
 
-from skillplan._paths import TRAINING_DIR
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
@@ -20,9 +19,6 @@ from skillplan.cli.common import (
     emit,
     seed_everything,
 )
-from skillplan.skills.model_card import card_path
-from skillplan.skills.model_spec import ModelSpec
-from skillplan.skills.train_config import load_config
 
 
 def _collect_command(manifest: dict, data: Path) -> str:
@@ -91,6 +87,11 @@ def train(
       skillplan train --data /tmp/push-40k --model regressor
       --config regressor --out /tmp/reg.safetensors --force
     """
+    from skillplan._paths import TRAINING_DIR
+    from skillplan.skills.model_card import card_path
+    from skillplan.skills.model_spec import ModelSpec
+    from skillplan.skills.train_config import load_config
+
     if components is None:
         components = 1 if model == "regressor" else 3
     if config is None:  # the shipped config of the architecture, where there is one
