@@ -10,11 +10,14 @@ from pathlib import Path
 
 __all__ = [
     "DATA_DIR",
+    "DEFAULT_MODEL",
     "FURNITURE_DIR",
     "MODELS_DIR",
     "OBJECTS_DIR",
     "SCENES_DIR",
     "TRAINING_DIR",
+    "scene_file",
+    "source_tree",
 ]
 
 REPO_DIR = Path(__file__).resolve().parents[1]
@@ -24,6 +27,8 @@ MODELS_DIR = DATA_DIR / "models"
 OBJECTS_DIR = DATA_DIR / "objects"
 FURNITURE_DIR = DATA_DIR / "furniture"
 TRAINING_DIR = REPO_DIR / "training"
+DEFAULT_MODEL = MODELS_DIR / "push-mdn3.safetensors"
+"""The shipped push model of the bottle (``skillplan solve``'s default for its scenes)."""
 
 
 def resolve_shipped(name_or_path: str | Path, directory: Path, what: str, option: str) -> Path:
@@ -59,10 +64,15 @@ def resolve_shipped(name_or_path: str | Path, directory: Path, what: str, option
     return path
 
 
-def source_root(path: str | Path) -> Path:
-    """The root of a checkout: the directory holding its ``skillplan`` package
-    (``ValueError`` if it holds none)."""
+def scene_file(name_or_path: str | Path) -> Path:
+    """The TOML file of a ``--scene`` value: a shipped scene's name or a path
+    (:func:`resolve_shipped`; its errors)."""
+    return resolve_shipped(name_or_path, SCENES_DIR, "scene", "--scene")
+
+
+def source_tree(path: str | Path) -> Path:
+    """``path`` if it holds a ``skillplan`` package (a ``--before`` tree), else ``ValueError``."""
     root = Path(path).expanduser().resolve()
     if not (root / "skillplan" / "__init__.py").is_file():
-        raise ValueError(f"--against {path}: no skillplan package there (give a checkout's root)")
+        raise ValueError(f"--before {path} holds no skillplan package (skillplan/__init__.py)")
     return root

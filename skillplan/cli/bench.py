@@ -29,9 +29,9 @@ def core(
 
     Example: skillplan bench core --json bench-core.json
     """
+    check_outputs({"--json": json_path})
     from skillplan.bench import bench_core
 
-    check_outputs({"--json": json_path})
     seed_everything(seed)
     report = bench_core(quick=quick, seed=seed, phase=lambda label: typer.echo(label, err=True))
     emit(report, json_path, summaries.timings(report))
@@ -52,14 +52,16 @@ def plan(
 
     Example: skillplan bench plan --task dubins --task ball --json bench-plan.json
     """
-    import torch
-
-    from skillplan.tasks import TASKS, get_task
-    from skillplan.timing import load_average
+    from skillplan.tasks import TASKS, check_task, get_task
 
     check_outputs({"--json": json_path})
+    names = [check_task(name) for name in task or list(TASKS)]  # unknown names fail first
+    import torch
+
+    from skillplan.timing import load_average
+
     seed_everything(seed)
-    modules = {name: get_task(name) for name in task or list(TASKS)}  # unknown names fail first
+    modules = {name: get_task(name) for name in names}
     load_before = load_average()
     report = {name: module.benchmark(quick=quick) for name, module in modules.items()}
     report = {
@@ -75,41 +77,44 @@ def plan(
 def solve(
     scene: Annotated[str, typer.Option(help="Scene name or TOML file.")] = "cabinet-tall",
     quick: Annotated[
-        bool, reduced_option("Small sizes, no full solve; with --against, reduced solves")
+        bool, reduced_option("Small sizes, no full solve; with --before, reduced solves")
     ] = False,
-    against: Annotated[
+    before: Annotated[
         Path | None,
         typer.Option(
-            help="Another checkout's root: time full default solves of both trees, alternating."
+            help="Another source tree: full default solves of both trees, alternating.",
+            metavar="DIR",
         ),
     ] = None,
-    repeats: Annotated[int, typer.Option(min=1, help="Solves per side with --against.")] = 2,
+    repeats: Annotated[int, typer.Option(min=1, help="Solves per side with --before.")] = 2,
     seed: SeedOption = 0,
     json_path: JsonOption = None,
 ) -> None:
     """Skill planner: time per CEM iteration vs particles and plan length, and per full solve.
 
-    With --against, full default solves of this tree and of another checkout (for
-    example the code before a change: git worktree add /tmp/before HEAD~3), each in
+    With --before, full default solves of this tree and of another source tree (for
+    example the code before a change: git archive OLD | tar -x -C /tmp/old), each in
     a fresh process, alternating, medians of their plan times.
 
     Example: skillplan bench solve --json bench-solve.json
 
-    Example: skillplan bench solve --scene cabinet-dense --against /tmp/before
+    Example: skillplan bench solve --scene cabinet-dense --before /tmp/old
     """
-    from skillplan._paths import source_root
+    from skillplan._paths import scene_file, source_tree
+    from skillplan._schema import read_toml
 
     check_outputs({"--json": json_path})
-    if against is not None:
-        source_root(against)  # before the heavy imports
-    from skillplan.skills.solve_bench import bench_solve, bench_solve_against
+    read_toml(scene_file(scene), "scene")  # a missing or unreadable scene, before torch loads
+    if before is not None:
+        source_tree(before)
+    from skillplan.skills.solve_bench import bench_solve, bench_solve_before
 
     seed_everything(seed)
-    if against is not None:
-        report = bench_solve_against(
-            against, [scene], [seed], repeats, quick, phase=lambda s: typer.echo(s, err=True)
+    if before is not None:
+        report = bench_solve_before(
+            before, [scene], [seed], repeats, quick, phase=lambda s: typer.echo(s, err=True)
         )
-        emit(report, json_path, [_against_line(row) for row in report["rows"]])
+        emit(report, json_path, [_before_line(row) for row in report["rows"]])
         return
     if quick:
         report = bench_solve(
@@ -126,14 +131,42 @@ def solve(
     emit(report, json_path, summaries.timings(report))
 
 
-def _against_line(row: dict[str, Any]) -> str:
-    """``scene seed K: plan X s against Y s (ratio), steps and predicted success of each``."""
+@bench_app.command("cli")
+def cli(
+    repeats: Annotated[int, typer.Option(help="Turns over all cases (medians).")] = 5,
+    before: Annotated[
+        Path | None,
+        typer.Option(
+            help="Another source tree (e.g. git archive OLD | tar -x -C DIR) timed in the "
+            "same turns.",
+            metavar="DIR",
+        ),
+    ] = None,
+    quick: Annotated[
+        bool, reduced_option("One turn, the root --help and the argument errors only")
+    ] = False,
+    json_path: JsonOption = None,
+) -> None:
+    """Start-up times: --help of every command and argument errors, each in a fresh process.
+
+    Example: skillplan bench cli --before /tmp/cli-before --json bench-cli.json
+    """
+    from skillplan.cli import app
+    from skillplan.cli.startup_bench import bench_cli
+
+    check_outputs({"--json": json_path})
+    report = bench_cli(app, repeats=repeats, quick=quick, before=before)
+    emit(report, json_path, summaries.startup(report))
+
+
+def _before_line(row: dict[str, Any]) -> str:
+    """``scene seed K: plan X s, before Y s (ratio); steps and predicted success of each``."""
     t, last = row["plan_time_s"], {side: runs[-1] for side, runs in row["runs"].items()}
     plans = ", ".join(
         f"{side} {r['num_steps']} push(es), predicted {r['predicted_success']:.2f}"
         for side, r in last.items()
     )
     return (
-        f"{row['scene']} seed {row['seed']}: plan {t['this']:.1f} s against {t['against']:.1f} s"
+        f"{row['scene']} seed {row['seed']}: plan {t['now']:.1f} s, before {t['before']:.1f} s"
         f" ({row['ratio']:.2f}x); {plans}"
     )

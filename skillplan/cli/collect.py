@@ -79,15 +79,13 @@ def collect(
 
       skillplan collect --out data/push-100k --pushes 100000 --backend ray --address auto
     """
-    from skillplan.skills.collect import CollectSpec
-    from skillplan.skills.collect import collect as run_collect
-    from skillplan.skills.object_geometry import ObjectGeometry
-    from skillplan.skills.sampling import PushSampling
-    from skillplan.skills.scene import SceneConfig
+    from skillplan.skills.collect_spec import CollectSpec, check_collect_options
+    from skillplan.skills.object_spec import load_object
+    from skillplan.skills.push_sampling import PushSampling
+    from skillplan.skills.scene_config import SceneConfig
 
     check_outputs({"--out": out, "--json": json_path, "--rerun": rerun}, directories=("--out",))
-    seed_everything(seed)
-    obj = ObjectGeometry.load(object_file).spec  # one-line errors before any work
+    obj = load_object(object_file)  # its name, file and TOML; the mesh is read below
     spec = CollectSpec(
         pushes=pushes,
         seed=seed,
@@ -95,6 +93,12 @@ def collect(
         shard_size=shard_size,
         scene=SceneConfig(pusher=pusher, object=obj, sampling=PushSampling(focus=focus)),
     )
+    check_collect_options(backend, address, workers)
+    from skillplan.skills.collect import collect as run_collect
+    from skillplan.skills.object_geometry import ObjectGeometry
+
+    seed_everything(seed)
+    ObjectGeometry.load(obj)  # the mesh: one-line errors before any work
     report = run_collect(
         out,
         spec,
@@ -138,14 +142,22 @@ def bench_collect(
 
       skillplan bench collect --backend ray --pushes 400 --workers 2 --repeats 3
     """
+    from skillplan._checks import check_positive_int
     from skillplan.backend import check_backend
-    from skillplan.skills.collect import benchmark, benchmark_backends
+    from skillplan.skills.collect_spec import CollectSpec
+    from skillplan.skills.scene_config import SceneConfig
 
     check_outputs({"--json": json_path})
-    seed_everything(seed)
     if reduced:
         pushes, repeats = min(pushes, 100), 1
     if check_backend(backend) == "ray":
+        check_positive_int("repeats", repeats)
+    check_positive_int("workers", workers)
+    CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))  # as the runs
+    from skillplan.skills.collect import benchmark, benchmark_backends
+
+    seed_everything(seed)
+    if backend == "ray":
         report = benchmark_backends(pushes, workers, repeats, pusher, seed)
     else:
         report = benchmark(pushes, workers, pusher, seed, repeats)

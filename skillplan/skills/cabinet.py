@@ -62,7 +62,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from skillplan._paths import SCENES_DIR, resolve_shipped
+from skillplan._paths import SCENES_DIR, scene_file
 from skillplan._schema import Field, parse_table, read_toml
 from skillplan.skills.boxes import Box, Obstacles, hull_points, quat_matrices
 from skillplan.skills.furniture_scene import FURNITURE_TABLE, furniture_scene
@@ -302,7 +302,7 @@ def load_scene(name_or_path: str | Path) -> SceneBase:
             overlapping the object's initial pose, a bad object, furniture or URDF
             file, a bad compartment box).
     """
-    path = resolve_shipped(name_or_path, SCENES_DIR, "scene", "--scene")
+    path = scene_file(name_or_path)
     data = read_toml(path, "scene")
     try:
         scene = scene_from_dict(data, source=path)

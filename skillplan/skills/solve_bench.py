@@ -21,13 +21,13 @@ from typing import Any
 import torch
 
 import skillplan
-from skillplan._paths import source_root
+from skillplan._paths import source_tree
 from skillplan.skills.planner import PlannerConfig
 from skillplan.skills.pushes import THETA_NAMES
 from skillplan.skills.solve import Setup, prepare
 from skillplan.timing import load_average, median_times
 
-__all__ = ["bench_solve", "bench_solve_against"]
+__all__ = ["bench_solve", "bench_solve_before"]
 
 
 def bench_solve(
@@ -145,15 +145,15 @@ def _timed_solve(root: Path, scene: str, seed: int, reduced: bool) -> dict[str, 
     }
 
 
-def bench_solve_against(
-    against: str | Path,
+def bench_solve_before(
+    before: str | Path,
     scenes: Sequence[str] = ("cabinet-dense",),
     seeds: Sequence[int] = (0,),
     repeats: int = 2,
     reduced: bool = False,
     phase: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Full default solves of this tree and of the checkout at ``against``, alternating.
+    """Full default solves of this tree and of the source tree ``before``, alternating.
 
     Each solve runs in a fresh process with one thread (the CLI's own ``solve``), so
     both sides pay the same start-up and neither warms the other's caches; the
@@ -161,8 +161,8 @@ def bench_solve_against(
     ``--reduced`` settings, a smoke test). Per scene and seed: each
     side's median over ``repeats`` and the ratio, with each side's plan.
     """
-    this = Path(skillplan.__file__).resolve().parents[1]
-    roots = {"this": this, "against": source_root(against)}
+    this = Path(skillplan.__file__).resolve().parents[1]  # the tree of this run
+    roots = {"now": this, "before": source_tree(before)}
     load_before, rows = load_average(), []
     for scene in scenes:
         for seed in seeds:
@@ -178,13 +178,13 @@ def bench_solve_against(
                     "scene": scene,
                     "seed": seed,
                     "plan_time_s": median,
-                    "ratio": median["against"] / median["this"],
+                    "ratio": median["before"] / median["now"],
                     "runs": runs,
                 }
             )
     return {
-        "against": str(roots["against"]),
-        "this": str(roots["this"]),
+        "before": str(roots["before"]),
+        "now": str(roots["now"]),
         "repeats": repeats,
         "reduced": reduced,
         "rows": rows,

@@ -22,8 +22,6 @@ alone decides) or ``"none"`` (the paper's single start from zero actions).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor
 
@@ -33,30 +31,12 @@ from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import GaussianBelief, UnscentedTransform
 from skillplan.solvers import MPPI, Plan
 from skillplan.tasks.arm_chain import BatchLastFK
+from skillplan.tasks.arm_config import SEEDINGS as SEEDINGS
+from skillplan.tasks.arm_config import PlannerSettings, Table
 from skillplan.tasks.arm_density import PalmGoalDensity
 from skillplan.tasks.arm_dynamics import ArmDynamics, ClampedUnscented
-from skillplan.tasks.arm_goal import Table
 from skillplan.tasks.arm_ik import solve_ik
 from skillplan.tasks.arm_kinematics import NUM_JOINTS, KukaIiwa
-
-
-@dataclass(frozen=True)
-class PlannerSettings:
-    """The belief, bounds and solver of the reach (paper App. D.4 for MPPI)."""
-
-    horizon: int = 10
-    iterations: int = 30
-    num_samples: int = 500
-    init_variance: float = 0.002
-    final_variance: float = 0.0001
-    temperature: float = 1.0
-    max_joint_step: float = 0.25
-    initial_joint_std: float = 0.002
-    process_noise_std: float = 0.001
-    sigma_beta: float = 3.0
-    seeding: str = "reachable"
-    starts_kept: int = 1
-    seed_ik_restarts: int = 3
 
 
 def reach_problem(
@@ -97,9 +77,6 @@ def reach_problem(
         loss_method="sigma_points",
         goal_log_prob=PalmGoalDensity(robot, goal) if fast else None,
     )
-
-
-SEEDINGS = ("reachable", "modes", "none")
 
 
 def seed_sequences(

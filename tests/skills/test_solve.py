@@ -152,11 +152,11 @@ def test_bench_solve_quick(tmp_path):
 
 
 @pytest.mark.slow
-def test_bench_solve_against_another_checkout(tmp_path):
+def test_bench_solve_before_another_tree(tmp_path):
     """This tree against itself, reduced: both sides solve the same plan (same seed)."""
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "bench.json"
-    args = ["bench", "solve", "--quick", "--against", str(root), "--repeats", "1"]
+    args = ["bench", "solve", "--quick", "--before", str(root), "--repeats", "1"]
     done = subprocess.run(
         [sys.executable, "-m", "skillplan.cli", *args, "--json", str(out)],
         capture_output=True,
@@ -165,17 +165,17 @@ def test_bench_solve_against_another_checkout(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     (row,) = json.loads(out.read_text())["rows"]
-    assert row["runs"]["this"][0]["theta"] == row["runs"]["against"][0]["theta"]
-    assert row["plan_time_s"]["this"] > 0 and row["ratio"] > 0
+    assert row["runs"]["now"][0]["theta"] == row["runs"]["before"][0]["theta"]
+    assert row["plan_time_s"]["now"] > 0 and row["ratio"] > 0
     assert "cabinet-tall seed 0: plan" in done.stdout
 
 
-def test_bench_solve_against_a_directory_without_the_package(tmp_path):
+def test_bench_solve_before_a_directory_without_the_package(tmp_path):
     bad = subprocess.run(
-        [sys.executable, "-m", "skillplan.cli", "bench", "solve", "--against", str(tmp_path)],
+        [sys.executable, "-m", "skillplan.cli", "bench", "solve", "--before", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=120,
     )
-    assert bad.returncode == 2 and "no skillplan package there" in bad.stderr
+    assert bad.returncode == 2 and "holds no skillplan package" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
