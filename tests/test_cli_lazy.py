@@ -62,6 +62,32 @@ def test_the_command_line_and_every_help_load_no_heavy_library():
     assert result["loaded"] == [], "skillplan --help loads " + ", ".join(result["loaded"])
 
 
+LIGHT = [
+    "skillplan._checks",
+    "skillplan._options",
+    "skillplan.tasks.arm_config",
+    "skillplan.tasks.ball_config",
+    "skillplan.tasks.dubins_config",
+    "skillplan.tasks.intercept_config",
+    "skillplan.skills.collect_spec",
+    "skillplan.skills.model_card",
+    "skillplan.skills.model_spec",
+    "skillplan.skills.object_spec",
+    "skillplan.skills.planner_config",
+    "skillplan.skills.push_sampling",
+    "skillplan.skills.scene_config",
+    "skillplan.skills.solve_options",
+    "skillplan.skills.train_config",
+    "skillplan.reproduce",
+]
+
+
+def test_the_settings_modules_import_neither_torch_nor_numpy():
+    script = f"import {', '.join(LIGHT)}\nimport json, sys\n"
+    script += "print(json.dumps([m for m in [*HEAVY, 'numpy'] if m in sys.modules]))\n"
+    assert _python(script) == []
+
+
 def _names(directory: Path, suffix: str = ".toml") -> str:
     return ", ".join(sorted(p.stem for p in directory.glob(f"*{suffix}")))
 

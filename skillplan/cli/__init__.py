@@ -2,7 +2,9 @@
 
 One submodule per command group registers its commands on the apps defined
 here. Bad input raises ``ValueError`` inside the library; :func:`main` turns it
-into one line on stderr and exit code 2.
+into one line on stderr and exit code 2. A command checks its arguments with the
+library's light settings modules (no torch, no NumPy) before it imports what it
+runs on, so ``--help`` and an argument error answer at once (``bench cli``).
 """
 
 from __future__ import annotations
