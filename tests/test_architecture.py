@@ -1,0 +1,169 @@
+"""The import graph of the package: layers import only downwards (README, Architecture).
+
+Every ``import`` and ``from ... import`` of a ``skillplan`` module, at module level or
+inside a function, type-checking imports included, read from the source with ``ast``.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import skillplan
+
+PACKAGE = Path(skillplan.__file__).parent
+
+LAYERS = [
+    # shared plumbing: checks, paths, file schemas, atomic writes, timing, devices, Ray
+    {
+        "_checks",
+        "_options",
+        "_paths",
+        "_schema",
+        "_types",
+        "_validation",
+        "io",
+        "timing",
+        "devices",
+        "backend",
+    },
+    {"distributions"},
+    {"fitting"},
+    {"losses"},
+    {"dynamics", "beliefs", "propagation", "propagators", "chaining"},
+    {"planning"},
+    {"solvers"},
+    {"tasks", "skills"},
+    {"reproduce", "reproduce_rows", "reproduce_table", "bench"},
+    {"cli"},
+]
+"""The layers, lowest first, by the first name under ``skillplan``; ``viz`` draws for the
+tasks and skills and is imported by nothing numeric (layers 0-6)."""
+
+KNOWN_CYCLES = {
+    frozenset({"skillplan.solvers.drake", "skillplan.solvers.gradient"}),
+    frozenset({"skillplan.skills.kuka", "skillplan.skills.pushers", "skillplan.skills.scene"}),
+    frozenset({"skillplan.tasks.dubins", "skillplan.tasks.dubins_figure"}),
+    frozenset({"skillplan.skills.e3", "skillplan.skills.train"}),
+    frozenset({"skillplan.tasks.arm_config", "skillplan.tasks.arm_goal"}),
+    frozenset({"skillplan.cli", "skillplan.cli.bench"}),
+}
+"""Import circles that exist today (the layout issue removes them): four for type hints,
+the arm settings' deferred import of the torch checks they run last, and ``bench cli``
+reading the command list off the app; a new one fails the test."""
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(name: str, path: Path) -> set[str]:
+    """The ``skillplan`` modules that module ``name`` imports (a package's ``__init__``
+    only where the import names the package itself, not one of its submodules)."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parent = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(parent + ([node.module] if node.module else []))
+            subs = {f"{base}.{a.name}" for a in node.names} & MODULES.keys()
+            found |= subs or {base}
+    return {m for m in found if m in MODULES and m != name}
+
+
+GRAPH = {name: _imports(name, path) for name, path in MODULES.items()}
+
+
+def _layer(module: str) -> int | None:
+    top = module.split(".")[1] if "." in module else None
+    return next((i for i, names in enumerate(LAYERS) if top in names), None)
+
+
+def test_every_module_has_a_layer():
+    tops = {m.split(".")[1] for m in MODULES if "." in m} - {"viz"}
+    assert tops <= set().union(*LAYERS), tops - set().union(*LAYERS)
+
+
+def test_layers_import_only_downwards():
+    wrong = [
+        (m, d)
+        for m, deps in GRAPH.items()
+        for d in deps
+        if _layer(m) is not None and _layer(d) is not None and _layer(d) > _layer(m)
+    ]
+    assert not wrong, wrong
+
+
+def test_nothing_imports_the_command_line():
+    wrong = [
+        (m, d)
+        for m, deps in GRAPH.items()
+        for d in deps
+        if d.startswith("skillplan.cli") and not m.startswith("skillplan.cli")
+    ]
+    assert not wrong, wrong
+
+
+def test_numerics_never_import_viz():
+    wrong = [
+        (m, d)
+        for m, deps in GRAPH.items()
+        for d in deps
+        if d.startswith("skillplan.viz") and (_layer(m) is not None and _layer(m) <= 6)
+    ]
+    assert not wrong, wrong
+
+
+def _cycles() -> list[frozenset[str]]:
+    """Strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[frozenset[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in GRAPH[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(frozenset(component))
+
+    for v in sorted(GRAPH):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_new_import_cycle():
+    new = [sorted(c) for c in _cycles() if c not in KNOWN_CYCLES]
+    assert not new, new
+
+
+def test_the_graph_is_read():
+    """Against imports known to be there (so an empty graph cannot pass)."""
+    assert "skillplan.planning" in GRAPH["skillplan.solvers.cem"]
+    assert "skillplan.skills.push_problem" in GRAPH["skillplan.skills.planner"]
+    assert {"skillplan.skills.e3", "skillplan.skills.train"} in _cycles()
