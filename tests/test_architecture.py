@@ -48,9 +48,10 @@ KNOWN_CYCLES = {
     frozenset({"skillplan.tasks.arm_config", "skillplan.tasks.arm_goal"}),
     frozenset({"skillplan.cli", "skillplan.cli.bench"}),
 }
-"""Import circles that exist today (the layout issue removes them): four for type hints,
-the arm settings' deferred import of the torch checks they run last, and ``bench cli``
-reading the command list off the app; a new one fails the test."""
+"""Import circles that exist today (the layout issue removes them): three for type hints
+(scene, e3/train, dubins), and three deferred imports inside functions: the SLSQP solver
+handing a Drake backend over, the arm settings running the torch checks last, and ``bench
+cli`` reading the command list off the app; a new one fails the test."""
 
 
 def _modules() -> dict[str, Path]:
