@@ -9,7 +9,7 @@ Everything is batched: ``cost(actions [B, T, m]) -> [B]``.
 
 The belief is a Gaussian propagated by the unscented transform, or a set of
 particles chained through stochastic (e.g. learned) dynamics by Monte Carlo
-(Sec. 8.5, :mod:`skillplan.chaining`). Particles are scored as they are
+(Sec. 8.5, :mod:`skillplan.propagation.chaining`). Particles are scored as they are
 (``terminal="particles"``: the I-projection cross-entropy, exact for the
 empirical belief) or through a maximum-likelihood fit of the terminal particles
 (``terminal="fit"``), which every loss and projection of the registry accepts.
@@ -160,7 +160,7 @@ class Problem:
         goal_log_prob: for ``loss_method="sigma_points"``, an optional fused
             ``x [..., n] -> goal.log_prob(goal_map(x)) [...]`` that the loss calls
             instead of the two (it must give the same values; e.g. the arm's density
-            read off palm frames, :mod:`skillplan.tasks.arm_density`).
+            read off palm frames, :mod:`skillplan.tasks.arm.density`).
     """
 
     def __init__(

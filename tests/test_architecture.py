@@ -30,28 +30,28 @@ LAYERS = [
     {"distributions"},
     {"fitting"},
     {"losses"},
-    {"dynamics", "beliefs", "propagation", "propagators", "chaining"},
+    {"propagation"},
     {"planning"},
     {"solvers"},
     {"tasks", "skills"},
-    {"reproduce", "reproduce_rows", "reproduce_table", "bench"},
+    {"reproduce", "bench"},
     {"cli"},
 ]
 """The layers, lowest first, by the first name under ``skillplan``; ``viz`` draws for the
 tasks and skills and is imported by nothing numeric (layers 0-6)."""
 
+SKILL_ROOMS = [{"objects"}, {"sim"}, {"data"}, {"model", "scenes"}, {"plan"}]
+"""The sub-packages of ``skills``, lowest first (``skills/__init__.py``): each imports only
+those before it; ``model`` and ``scenes`` stand side by side and import neither."""
+
 KNOWN_CYCLES = {
     frozenset({"skillplan.solvers.drake", "skillplan.solvers.gradient"}),
-    frozenset({"skillplan.skills.kuka", "skillplan.skills.pushers", "skillplan.skills.scene"}),
-    frozenset({"skillplan.tasks.dubins", "skillplan.tasks.dubins_figure"}),
-    frozenset({"skillplan.skills.e3", "skillplan.skills.train"}),
-    frozenset({"skillplan.tasks.arm_config", "skillplan.tasks.arm_goal"}),
+    frozenset({"skillplan.tasks.arm.config", "skillplan.tasks.arm.goal"}),
     frozenset({"skillplan.cli", "skillplan.cli.bench"}),
 }
-"""Import circles that exist today (the layout issue removes them): three for type hints
-(scene, e3/train, dubins), and three deferred imports inside functions: the SLSQP solver
-handing a Drake backend over, the arm settings running the torch checks last, and ``bench
-cli`` reading the command list off the app; a new one fails the test."""
+"""Import circles that exist today, all through imports deferred into a function: the SLSQP
+solver handing a Drake backend over, the arm settings running the torch checks last, and
+``bench cli`` reading the command list off the app; a new one fails the test."""
 
 
 def _modules() -> dict[str, Path]:
@@ -94,6 +94,30 @@ def _layer(module: str) -> int | None:
 def test_every_module_has_a_layer():
     tops = {m.split(".")[1] for m in MODULES if "." in m} - {"viz"}
     assert tops <= set().union(*LAYERS), tops - set().union(*LAYERS)
+
+
+def _room(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[:2] != ["skillplan", "skills"] or len(parts) < 3:
+        return None
+    return next((i for i, names in enumerate(SKILL_ROOMS) if parts[2] in names), None)
+
+
+def test_skill_rooms_import_only_downwards():
+    wrong = [
+        (m, d)
+        for m, deps in GRAPH.items()
+        for d in deps
+        if _room(m) is not None
+        and _room(d) is not None
+        and (_room(d) > _room(m) or (_room(d) == _room(m) and d.split(".")[2] != m.split(".")[2]))
+    ]
+    assert not wrong, wrong
+
+
+def test_every_skill_module_has_a_room():
+    loose = [m for m in MODULES if m.startswith("skillplan.skills.") and _room(m) is None]
+    assert not loose, loose
 
 
 def test_layers_import_only_downwards():
@@ -166,5 +190,6 @@ def test_no_new_import_cycle():
 def test_the_graph_is_read():
     """Against imports known to be there (so an empty graph cannot pass)."""
     assert "skillplan.planning" in GRAPH["skillplan.solvers.cem"]
-    assert "skillplan.skills.push_problem" in GRAPH["skillplan.skills.planner"]
-    assert {"skillplan.skills.e3", "skillplan.skills.train"} in _cycles()
+    assert "skillplan.skills.plan.problem" in GRAPH["skillplan.skills.plan.planner"]
+    assert "skillplan.skills.objects.geometry" in GRAPH["skillplan.skills.scenes.goals"]
+    assert frozenset({"skillplan.cli", "skillplan.cli.bench"}) in _cycles()

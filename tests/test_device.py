@@ -14,9 +14,9 @@ import torch
 from skillplan._paths import DATA_DIR
 from skillplan.backend import check_backend
 from skillplan.devices import check_recording, on_device, seeded_generator
-from skillplan.skills.checkpoint import load_model
-from skillplan.skills.push_problem import PushDynamics, initial_particles, perturb_poses
-from skillplan.skills.solve import DEFAULT_MODEL, prepare
+from skillplan.skills.model.checkpoint import load_model
+from skillplan.skills.plan.problem import PushDynamics, initial_particles, perturb_poses
+from skillplan.skills.plan.solve import DEFAULT_MODEL, prepare
 
 ROOT = DATA_DIR.parent
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")

@@ -21,7 +21,7 @@ import torch
 
 from skillplan._paths import DATA_DIR, SCENES_DIR, TRAINING_DIR
 from skillplan.cli import main
-from skillplan.skills.checkpoint import card_path, load_model
+from skillplan.skills.model.checkpoint import card_path, load_model
 
 SAMPLE = DATA_DIR / "push-sample"
 MODEL = DATA_DIR / "models" / "push-mdn3.safetensors"
@@ -439,7 +439,7 @@ def test_nonfinite_and_implausible_scenes_are_refused_by_file_and_key(
 
 
 def test_a_scene_with_a_utf8_byte_order_mark_loads(tmp_path: Path):
-    from skillplan.skills.cabinet import load_scene
+    from skillplan.skills.scenes.cabinet import load_scene
 
     path = tmp_path / "bom.toml"
     path.write_bytes(b"\xef\xbb\xbf" + (SCENES_DIR / "cabinet-tall.toml").read_bytes())

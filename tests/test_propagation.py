@@ -287,7 +287,7 @@ class NoisyPolar(Polar):
 
 
 def _spy_batch_last(monkeypatch):
-    import skillplan.propagators as propagators
+    import skillplan.propagation.unscented as propagators
 
     calls = []
     kernel = propagators._batch_last_rollout
@@ -402,7 +402,7 @@ def test_drag_point_mass_matches_its_equations_in_either_layout():
     """The benchmark system (per-component arithmetic) against ``a' = u - c |v| v``,
     ``v' = v + dt a'``, ``p' = p + dt v`` written with ``norm``, on contiguous and
     batch-last inputs."""
-    from skillplan.bench import DragPointMass
+    from skillplan.bench.core import DragPointMass
 
     dyn = DragPointMass()
     g = torch.Generator().manual_seed(5)

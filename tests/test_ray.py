@@ -21,8 +21,8 @@ ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'skil
 import skillplan.cli.reproduce  # noqa: E402, F401 - registers the command on the app
 from skillplan.backend import check_backend, ray_runtime  # noqa: E402
 from skillplan.cli import app  # noqa: E402
-from skillplan.skills.collect import CollectSpec, collect  # noqa: E402
-from skillplan.skills.dataset import MANIFEST, read_manifest  # noqa: E402
+from skillplan.skills.data.collect import CollectSpec, collect  # noqa: E402
+from skillplan.skills.data.dataset import MANIFEST, read_manifest  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +130,7 @@ def test_bad_backend_arguments_are_refused_before_anything_is_written(tmp_path: 
             collect(out, spec, **kwargs)  # type: ignore[arg-type]
     assert not out.exists() and not (tmp_path / MANIFEST).exists()
     assert check_backend("ray") == "ray"
-    from skillplan.skills.solve import solve
+    from skillplan.skills.plan.solve import solve
 
     with pytest.raises(ValueError, match=r"--replan\) run with --backend local only"):
         solve(execute=2, replan=True, backend="ray")
@@ -186,8 +186,8 @@ def without_timings(value: object) -> object:
 
 def test_studies_on_ray_give_the_local_results(cluster: int):
     """Seeds of the intercept study, poses x trials of the arm study, solve executions."""
-    from skillplan.skills.planner import PlannerConfig
-    from skillplan.skills.solve import DEFAULT_MODEL, solve
+    from skillplan.skills.plan.planner import PlannerConfig
+    from skillplan.skills.plan.solve import DEFAULT_MODEL, solve
     from skillplan.tasks import arm, intercept
 
     config = intercept.Config.reduced()

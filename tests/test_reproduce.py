@@ -21,8 +21,8 @@ from typer.testing import CliRunner
 import skillplan.cli.reproduce  # noqa: F401 - registers the command on the app
 from skillplan._paths import DATA_DIR
 from skillplan.cli import app, main
-from skillplan.reproduce import EXPERIMENTS, SUMMARIES, plan_runs, reproduce
-from skillplan.reproduce_table import COLUMNS, lookup, markdown_table
+from skillplan.reproduce.experiments import EXPERIMENTS, SUMMARIES, plan_runs, reproduce
+from skillplan.reproduce.table import COLUMNS, lookup, markdown_table
 
 ROOT = DATA_DIR.parent
 PAPER = Path("/work/shared/paper/planning-to-goal-distributions.tex")
@@ -135,8 +135,8 @@ def test_every_experiment_has_runs_with_commands():
 def test_paper_numbers_are_the_papers(tmp_path):
     """Every number quoted from the paper occurs in its source."""
     text = PAPER.read_text()
-    from skillplan.tasks.arm import PAPER as ARM
-    from skillplan.tasks.ball import PAPER_KL_TO_GOAL
+    from skillplan.tasks.arm.task import PAPER as ARM
+    from skillplan.tasks.ball.task import PAPER_KL_TO_GOAL
 
     for value in [*ARM.values(), *PAPER_KL_TO_GOAL.values()]:
         assert f"{value:g}" in text, value

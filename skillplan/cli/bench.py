@@ -30,7 +30,7 @@ def core(
     Example: skillplan bench core --json bench-core.json
     """
     check_outputs({"--json": json_path})
-    from skillplan.bench import bench_core
+    from skillplan.bench.core import bench_core
 
     seed_everything(seed)
     report = bench_core(quick=quick, seed=seed, phase=lambda label: typer.echo(label, err=True))
@@ -107,7 +107,7 @@ def solve(
     read_toml(scene_file(scene), "scene")  # a missing or unreadable scene, before torch loads
     if before is not None:
         source_tree(before)
-    from skillplan.skills.solve_bench import bench_solve, bench_solve_before
+    from skillplan.bench.solve import bench_solve, bench_solve_before
 
     seed_everything(seed)
     if before is not None:

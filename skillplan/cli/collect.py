@@ -79,10 +79,10 @@ def collect(
 
       skillplan collect --out data/push-100k --pushes 100000 --backend ray --address auto
     """
-    from skillplan.skills.collect_spec import CollectSpec, check_collect_options
-    from skillplan.skills.object_spec import load_object
-    from skillplan.skills.push_sampling import PushSampling
-    from skillplan.skills.scene_config import SceneConfig
+    from skillplan.skills.data.collect_spec import CollectSpec, check_collect_options
+    from skillplan.skills.objects.spec import load_object
+    from skillplan.skills.sim.config import SceneConfig
+    from skillplan.skills.sim.push_sampling import PushSampling
 
     check_outputs({"--out": out, "--json": json_path, "--rerun": rerun}, directories=("--out",))
     obj = load_object(object_file)  # its name, file and TOML; the mesh is read below
@@ -94,8 +94,8 @@ def collect(
         scene=SceneConfig(pusher=pusher, object=obj, sampling=PushSampling(focus=focus)),
     )
     check_collect_options(backend, address, workers)
-    from skillplan.skills.collect import collect as run_collect
-    from skillplan.skills.object_geometry import ObjectGeometry
+    from skillplan.skills.data.collect import collect as run_collect
+    from skillplan.skills.objects.geometry import ObjectGeometry
 
     seed_everything(seed)
     ObjectGeometry.load(obj)  # the mesh: one-line errors before any work
@@ -109,7 +109,7 @@ def collect(
         address=address,
     )
     if rerun is not None:
-        from skillplan.skills.record import record_pushes
+        from skillplan.skills.data.record import record_pushes
 
         report["rerun"] = str(record_pushes(rerun, out))
     emit(report, json_path, summaries.collect(report))
@@ -144,8 +144,8 @@ def bench_collect(
     """
     from skillplan._checks import check_positive_int
     from skillplan.backend import check_backend
-    from skillplan.skills.collect_spec import CollectSpec
-    from skillplan.skills.scene_config import SceneConfig
+    from skillplan.skills.data.collect_spec import CollectSpec
+    from skillplan.skills.sim.config import SceneConfig
 
     check_outputs({"--json": json_path})
     if reduced:
@@ -154,7 +154,7 @@ def bench_collect(
         check_positive_int("repeats", repeats)
     check_positive_int("workers", workers)
     CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))  # as the runs
-    from skillplan.skills.collect import benchmark, benchmark_backends
+    from skillplan.skills.data.collect import benchmark, benchmark_backends
 
     seed_everything(seed)
     if backend == "ray":

@@ -83,7 +83,7 @@ def arm(
         skillplan plan arm --reduced --no-progress
         skillplan plan arm --object-poses 1 --object-pose 0.6,0,0.019,0,0.7071068,0,0.7071068
     """
-    from skillplan.tasks.arm_config import Config, IKSettings, PlannerSettings
+    from skillplan.tasks.arm.config import Config, IKSettings, PlannerSettings
 
     check_outputs({"--json": json_path, "--rerun": rerun})
     check_device_name(device)

@@ -80,7 +80,7 @@ def ball(
 
       skillplan plan ball --goal-center 10,0.5 --goal-cov 0.04,0,0,0.01
     """
-    from skillplan.tasks.ball_config import Config
+    from skillplan.tasks.ball.config import Config
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)

@@ -93,7 +93,7 @@ def dubins(
 
       skillplan plan dubins --goal uniform --backend snopt
     """
-    from skillplan.tasks.dubins_config import Config
+    from skillplan.tasks.dubins.config import Config
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
@@ -116,7 +116,7 @@ def dubins(
         raise ValueError(
             "the dubins task runs on the CPU (its NLP backends are SciPy's and Drake's)"
         )
-    from skillplan.tasks.dubins import run
+    from skillplan.tasks.dubins.task import run
 
     seed_everything(seed)
     report = run(config, seed=seed, rerun=rerun, progress=progress, figure=figure)

@@ -87,7 +87,7 @@ def intercept(
 
       skillplan plan intercept --reduced --no-progress
     """
-    from skillplan.tasks.intercept_config import Config
+    from skillplan.tasks.intercept.config import Config
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)

@@ -1,4 +1,4 @@
-"""``skillplan reproduce``: the paper's experiments, one table (see :mod:`skillplan.reproduce`)."""
+"""``skillplan reproduce``: the paper's experiments, one table (:mod:`skillplan.reproduce`)."""
 
 from __future__ import annotations
 
@@ -63,8 +63,10 @@ def reproduce(
 
       skillplan reproduce --backend ray --address auto --json reproduce-paper.json
     """
-    from skillplan.reproduce import markdown_table  # the runs import their tasks when they run
-    from skillplan.reproduce import reproduce as run_reproduce
+    from skillplan.reproduce.experiments import (
+        markdown_table,  # the runs import their tasks when they run
+    )
+    from skillplan.reproduce.experiments import reproduce as run_reproduce
 
     check_outputs({"--json": json_path})
     report = run_reproduce(

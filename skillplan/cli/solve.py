@@ -135,9 +135,9 @@ def solve(
     """
     from skillplan._paths import scene_file
     from skillplan._schema import read_toml
-    from skillplan.skills.model_card import checkpoint_file, read_card
-    from skillplan.skills.planner_config import PlannerConfig
-    from skillplan.skills.solve_options import check_solve_options
+    from skillplan.skills.model.card import checkpoint_file, read_card
+    from skillplan.skills.plan.config import PlannerConfig
+    from skillplan.skills.plan.solve_options import check_solve_options
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
@@ -166,7 +166,7 @@ def solve(
     read_toml(scene_file(scene), "scene")  # a missing or unreadable scene, before torch loads
     if model is not None:  # the file and its card; the weights are checked when loaded
         read_card(checkpoint_file(model))
-    from skillplan.skills.solve import solve as run_solve
+    from skillplan.skills.plan.solve import solve as run_solve
 
     dev = check_device(device)
     seed_everything(seed)
@@ -198,12 +198,12 @@ def solve(
             err=True,
         )
     if rerun is not None:
-        from skillplan.skills.solve_record import record_solve
+        from skillplan.skills.plan.solve_record import record_solve
 
         record_solve(result, rerun)
         result.report["rerun"] = str(rerun)
     if figure is not None:
-        from skillplan.skills.solve_record import plot_solve
+        from skillplan.skills.plan.solve_record import plot_solve
 
         plot_solve(result, figure)
         result.report["figure"] = str(figure)

@@ -31,8 +31,8 @@ def _collect_command(manifest: dict, data: Path) -> str:
         f"--pusher {scene['pusher']} --seed {manifest['seed']}"
     ) + (f" --focus {focus}" if focus else "")
     if "object" in scene:  # a shipped object by name, any other by the dataset's own copy
-        from skillplan.skills.dataset import OBJECT_FILE
-        from skillplan.skills.object_geometry import shipped_name
+        from skillplan.skills.data.dataset import OBJECT_FILE
+        from skillplan.skills.objects.geometry import shipped_name
 
         command += f" --object {shipped_name(scene['object']) or data / OBJECT_FILE}"
     return command
@@ -88,9 +88,9 @@ def train(
       --config regressor --out /tmp/reg.safetensors --force
     """
     from skillplan._paths import TRAINING_DIR
-    from skillplan.skills.model_card import card_path
-    from skillplan.skills.model_spec import ModelSpec
-    from skillplan.skills.train_config import load_config
+    from skillplan.skills.model.card import card_path
+    from skillplan.skills.model.spec import ModelSpec
+    from skillplan.skills.model.train_config import load_config
 
     if components is None:
         components = 1 if model == "regressor" else 3
@@ -106,11 +106,11 @@ def train(
         if path.exists() and not force:
             raise ValueError(f"{path} exists; pass --force to overwrite it")
     check_outputs({"--out": out, "the card of --out": card_path(out), "--json": json_path})
-    from skillplan.skills.dataset import read_manifest  # NumPy, not torch
+    from skillplan.skills.data.dataset import read_manifest  # NumPy, not torch
 
     manifest = read_manifest(data)
-    from skillplan.skills.checkpoint import save_model
-    from skillplan.skills.train import train as run_train
+    from skillplan.skills.model.checkpoint import save_model
+    from skillplan.skills.model.train import train as run_train
 
     dev = check_device(device)
     seed_everything(seed)

@@ -22,10 +22,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from skillplan.beliefs import GaussianBelief
 from skillplan.distributions import Gaussian
 from skillplan.planning import Problem, StateConstraint
 from skillplan.propagation import BeliefTrajectory, UnscentedTransform
+from skillplan.propagation.beliefs import GaussianBelief
 from skillplan.solvers.gradient import central_jacobian
 
 DRAKE_BACKENDS = ("snopt", "ipopt")

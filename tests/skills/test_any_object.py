@@ -18,10 +18,10 @@ import pytest
 import trimesh
 
 from skillplan._paths import SCENES_DIR
-from skillplan.skills.cabinet import load_scene
-from skillplan.skills.object_geometry import ObjectGeometry
-from skillplan.skills.objects import load_mesh, load_object, mesh_identity, write_exact_obj
-from skillplan.skills.solve import DEFAULT_MODEL, shipped_model
+from skillplan.skills.objects.files import load_mesh, load_object, mesh_identity, write_exact_obj
+from skillplan.skills.objects.geometry import ObjectGeometry
+from skillplan.skills.plan.solve import DEFAULT_MODEL, shipped_model
+from skillplan.skills.scenes.cabinet import load_scene
 
 EXTENTS = (0.06, 0.09, 0.15)  # a carton (m)
 
@@ -223,7 +223,7 @@ def test_solve_finds_the_shipped_model_for_the_scenes_object(tmp_path):
 def test_the_shipped_carton_model_matches_its_card():
     """The second shipped object: its model is for its mesh, and the card's App. E.3
     topple-frequency comparison (fresh middle pushes) holds."""
-    from skillplan.skills.checkpoint import card_path, load_model, read_card
+    from skillplan.skills.model.checkpoint import card_path, load_model, read_card
 
     geometry = ObjectGeometry.load("carton")
     path = shipped_model(geometry)

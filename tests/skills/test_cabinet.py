@@ -18,9 +18,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from skillplan._paths import SCENES_DIR
-from skillplan.skills import cabinet
-from skillplan.skills.cabinet import CabinetScene, list_scenes, load_scene
-from skillplan.skills.object_geometry import ObjectGeometry
+from skillplan.skills.objects.geometry import ObjectGeometry
+from skillplan.skills.scenes import cabinet
+from skillplan.skills.scenes.cabinet import CabinetScene, list_scenes, load_scene
 
 SHIPPED = ("cabinet-tall", "cabinet-dense", "cabinet-offset", "cabinet-wide")
 

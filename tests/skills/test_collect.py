@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skillplan.skills.collect import CollectSpec, collect
-from skillplan.skills.dataset import (
+from skillplan.skills.data.collect import CollectSpec, collect
+from skillplan.skills.data.dataset import (
     COLUMNS,
     MANIFEST,
     DatasetError,
@@ -25,8 +25,8 @@ from skillplan.skills.dataset import (
     read_shard,
     verify_dataset,
 )
-from skillplan.skills.scene import SceneConfig
-from skillplan.skills.simulate import replay
+from skillplan.skills.data.simulate import replay
+from skillplan.skills.sim.scene import SceneConfig
 
 # The collect command through the real entry point (ValueError -> exit code 2).
 CLI = [

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skillplan.skills.collect import COLLECTORS, CollectSpec, benchmark, collect
-from skillplan.skills.noop import sample_noops, sample_noops_fast
-from skillplan.skills.objects import load_object
-from skillplan.skills.sampling import PushSampling, push_seed, sample_push
-from skillplan.skills.scene import PushScene, SceneConfig
-from skillplan.skills.simulate import simulate_pushes
+from skillplan.skills.data.collect import COLLECTORS, CollectSpec, benchmark, collect
+from skillplan.skills.data.simulate import simulate_pushes
+from skillplan.skills.objects.files import load_object
+from skillplan.skills.sim.noop import sample_noops, sample_noops_fast
+from skillplan.skills.sim.sampling import PushSampling, push_seed, sample_push
+from skillplan.skills.sim.scene import PushScene, SceneConfig
 
 SCENES = {
     "bottle": SceneConfig(),

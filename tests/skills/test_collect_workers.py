@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-import skillplan.skills.simulate as simulate
+import skillplan.skills.data.simulate as simulate
 from skillplan.backend import MAX_RETRIES, WorkerLostError
-from skillplan.skills.collect import CollectSpec, collect
-from skillplan.skills.dataset import read_manifest, read_shard
+from skillplan.skills.data.collect import CollectSpec, collect
+from skillplan.skills.data.dataset import read_manifest, read_shard
 
 pytestmark = pytest.mark.skipif(
     "fork" not in mp.get_all_start_methods(), reason="the dying workers are set up by fork"

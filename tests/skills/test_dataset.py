@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from skillplan.skills.collect import CollectSpec, collect
-from skillplan.skills.dataset import (
+from skillplan.skills.data.collect import CollectSpec, collect
+from skillplan.skills.data.dataset import (
     COLUMNS,
     MANIFEST,
     DatasetError,
@@ -147,7 +147,7 @@ def test_shipped_sample_dataset_is_current_and_valid():
         noops=manifest["noops_per_push"],
         shard_size=manifest["shard_size"],
     )
-    from skillplan.skills.collect import fingerprint
+    from skillplan.skills.data.collect import fingerprint
 
     assert manifest["fingerprint"] == fingerprint(spec), "regenerate data/push-sample"
     assert verify_dataset(sample)["rows"] == manifest["rows"]
@@ -157,7 +157,7 @@ def test_shipped_sample_dataset_is_current_and_valid():
 
 
 def test_rerun_recording_of_pushes(dataset: Path, tmp_path: Path):
-    from skillplan.skills.record import record_pushes
+    from skillplan.skills.data.record import record_pushes
     from tests.test_viz import read_rrd
 
     out = record_pushes(tmp_path / "pushes.rrd", dataset, count=5)
@@ -173,9 +173,9 @@ def test_rerun_recording_of_pushes(dataset: Path, tmp_path: Path):
 
 
 def test_noop_rows_never_touch_the_bottle_in_pybullet(dataset: Path):
-    from skillplan.skills._poses import quat_to_matrix
-    from skillplan.skills._pybullet import pb
-    from skillplan.skills.object_geometry import ObjectGeometry
+    from skillplan.skills.objects.geometry import ObjectGeometry
+    from skillplan.skills.objects.poses import quat_to_matrix
+    from skillplan.skills.sim.bullet import pb
 
     g = ObjectGeometry.load()
     rows = raw_rows(dataset)

@@ -21,16 +21,16 @@ from scipy.optimize import linprog
 from scipy.spatial.transform import Rotation
 
 from skillplan._paths import FURNITURE_DIR, SCENES_DIR
-from skillplan.skills._pybullet import pb
-from skillplan.skills.cabinet import load_scene
-from skillplan.skills.furniture import Placement, load_furniture
-from skillplan.skills.furniture_scene import FurnitureScene
-from skillplan.skills.goals import BoardCollisionChecker
-from skillplan.skills.object_geometry import ObjectGeometry
-from skillplan.skills.objects import write_exact_obj
-from skillplan.skills.scene import PushScene, SceneConfig
-from skillplan.skills.urdf_geometry import urdf_parts
-from skillplan.skills.voxel_boxes import box_decomposition, triangle_box_overlap
+from skillplan.skills.objects.files import write_exact_obj
+from skillplan.skills.objects.geometry import ObjectGeometry
+from skillplan.skills.scenes.cabinet import load_scene
+from skillplan.skills.scenes.furniture import Placement, load_furniture
+from skillplan.skills.scenes.furniture_scene import FurnitureScene
+from skillplan.skills.scenes.goals import BoardCollisionChecker
+from skillplan.skills.scenes.urdf import urdf_parts
+from skillplan.skills.scenes.voxel_boxes import box_decomposition, triangle_box_overlap
+from skillplan.skills.sim.bullet import pb
+from skillplan.skills.sim.scene import PushScene, SceneConfig
 from tests.tasks.check import check_cli_errors
 from tests.test_viz import read_rrd
 
@@ -183,7 +183,7 @@ def test_fcl_rejects_a_hull_in_the_raked_back(bookcase, geometry):
 def test_goal_samples_clear_the_raked_back(bookcase, geometry):
     import dataclasses
 
-    from skillplan.skills.goals import generate_goal
+    from skillplan.skills.scenes.goals import generate_goal
 
     scene = dataclasses.replace(bookcase, goal_samples=1000)
     goal = generate_goal(scene, geometry)
@@ -440,7 +440,7 @@ def test_a_non_watertight_mesh_is_furniture(tmp_path):
 def test_documented_furniture_table_is_a_valid_scene(tmp_path):
     """The [furniture] example of furniture_scene's docstring, with the cabinet docstring's
     other tables, loads."""
-    from skillplan.skills import cabinet, furniture_scene
+    from skillplan.skills.scenes import cabinet, furniture_scene
 
     doc = cabinet.__doc__ or ""
     block = doc[doc.index('    name = "cabinet-tall"') : doc.index("Positions of the object")]

@@ -15,14 +15,14 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from skillplan.skills.cabinet import Box, CabinetScene, load_scene
-from skillplan.skills.goals import (
+from skillplan.skills.objects.geometry import ObjectGeometry, classify_poses
+from skillplan.skills.scenes.cabinet import Box, CabinetScene, load_scene
+from skillplan.skills.scenes.goals import (
     SUPPORT_GAP,
     BoardCollisionChecker,
     GoalSet,
     generate_goal,
 )
-from skillplan.skills.object_geometry import ObjectGeometry, classify_poses
 
 SAMPLES = 400  # per stable pose (the shipped scenes use 3000)
 

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from skillplan.skills import se3
-from skillplan.skills.e3 import fresh_middle, fresh_pushes
-from skillplan.skills.models import ModelSpec, build_model
-from skillplan.skills.noop import SweptVolumeCheck
-from skillplan.skills.object_geometry import ObjectGeometry
-from skillplan.skills.sampling import PushSampling, push_seed, sample_push
-from skillplan.skills.scene import SceneConfig
-from skillplan.skills.train import TrainConfig
+from skillplan.skills.model import se3
+from skillplan.skills.model.e3 import fresh_middle, fresh_pushes
+from skillplan.skills.model.networks import ModelSpec, build_model
+from skillplan.skills.model.train import TrainConfig
+from skillplan.skills.objects.geometry import ObjectGeometry
+from skillplan.skills.sim.noop import SweptVolumeCheck
+from skillplan.skills.sim.sampling import PushSampling, push_seed, sample_push
+from skillplan.skills.sim.scene import SceneConfig
 
 GEOMETRY = ObjectGeometry.load()
 H_TIP = 0.055

@@ -7,13 +7,13 @@ import pytest
 import roma
 import torch
 
-from skillplan.skills import se3
-from skillplan.skills.contact import hull_planes, segment_clearance
-from skillplan.skills.features import FEATURE_NAMES, NUM_FEATURES
-from skillplan.skills.models import ModelSpec, build_model
-from skillplan.skills.noop import SweptVolumeCheck
-from skillplan.skills.object_geometry import ObjectGeometry
-from skillplan.skills.sampling import PushSampling, push_seed, sample_push
+from skillplan.skills.model import se3
+from skillplan.skills.model.features import FEATURE_NAMES, NUM_FEATURES
+from skillplan.skills.model.networks import ModelSpec, build_model
+from skillplan.skills.objects.contact import hull_planes, segment_clearance
+from skillplan.skills.objects.geometry import ObjectGeometry
+from skillplan.skills.sim.noop import SweptVolumeCheck
+from skillplan.skills.sim.sampling import PushSampling, push_seed, sample_push
 
 GEOMETRY = ObjectGeometry.load()
 
@@ -219,8 +219,8 @@ def test_shipped_model_is_insensitive_to_a_small_tilt_of_the_initial_pose():
     """A resting pose tilted by 0.5 degrees (a bottle that has just toppled, or a chained
     prediction) gets nearly the same prediction: no feature is standardised by the
     (numerically zero) spread of the exactly resting poses in the data."""
-    from skillplan.skills.checkpoint import load_model
-    from skillplan.skills.solve import DEFAULT_MODEL
+    from skillplan.skills.model.checkpoint import load_model
+    from skillplan.skills.plan.solve import DEFAULT_MODEL
 
     model = load_model(DEFAULT_MODEL)
     rng = np.random.default_rng(0)

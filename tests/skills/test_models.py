@@ -19,9 +19,9 @@ from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
 from skillplan.propagation import Dynamics, chain_samples
-from skillplan.skills import se3
-from skillplan.skills.checkpoint import CHECKPOINT_FORMAT, load_model, save_model
-from skillplan.skills.models import (
+from skillplan.skills.model import se3
+from skillplan.skills.model.checkpoint import CHECKPOINT_FORMAT, load_model, save_model
+from skillplan.skills.model.networks import (
     MixtureDensityNetwork,
     ModelSpec,
     PointRegressor,
@@ -303,9 +303,9 @@ def test_spec_validation():
 
 def test_shipped_model_loads_and_matches_its_card():
 
-    from skillplan.skills.contact import hull_planes
-    from skillplan.skills.object_geometry import ObjectGeometry
-    from skillplan.skills.scene import SceneConfig
+    from skillplan.skills.objects.contact import hull_planes
+    from skillplan.skills.objects.geometry import ObjectGeometry
+    from skillplan.skills.sim.scene import SceneConfig
 
     path = DATA / "models" / "push-mdn3.safetensors"
     card = json.loads(path.with_suffix(".json").read_text())

@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 from skillplan._paths import MODELS_DIR, OBJECTS_DIR
-from skillplan.skills.objects import load_mesh, mesh_identity, shipped_object, write_exact_obj
+from skillplan.skills.objects.files import load_mesh, mesh_identity, shipped_object, write_exact_obj
 
 
 def test_exact_obj_reads_back_bit_identically(tmp_path: Path):
@@ -36,11 +36,11 @@ def test_shipped_model_card_names_the_shipped_mesh_without_manifold3d():
     code = f"""
 import json, sys
 sys.modules["manifold3d"] = None  # any import of it now raises ImportError
-from skillplan.skills.object_geometry import ObjectGeometry
+from skillplan.skills.objects.geometry import ObjectGeometry
 g = ObjectGeometry.load()
 card = json.loads(open({str(MODELS_DIR / "push-mdn3.json")!r}).read())
 print(json.dumps({{"card": card["object"]["mesh_sha256"], "mesh": g.digest,
-                  "generator": "skillplan.skills.bottle_mesh" in sys.modules}}))
+                  "generator": "skillplan.skills.objects.bottle_mesh" in sys.modules}}))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     result = json.loads(out.stdout)

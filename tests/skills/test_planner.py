@@ -7,12 +7,17 @@ import pytest
 import torch
 from scipy.spatial import Delaunay
 
-from skillplan.skills.checkpoint import load_model
-from skillplan.skills.object_geometry import ObjectGeometry
-from skillplan.skills.planner import PlannerConfig, SkillPlan, SkillPlanner, _shortest_good_enough
-from skillplan.skills.pushes import PushGeometry
-from skillplan.skills.sampling import PushSampling, _place
-from skillplan.skills.solve import DEFAULT_MODEL
+from skillplan.skills.model.checkpoint import load_model
+from skillplan.skills.objects.geometry import ObjectGeometry
+from skillplan.skills.plan.planner import (
+    PlannerConfig,
+    SkillPlan,
+    SkillPlanner,
+    _shortest_good_enough,
+)
+from skillplan.skills.plan.pushes import PushGeometry
+from skillplan.skills.plan.solve import DEFAULT_MODEL
+from skillplan.skills.sim.sampling import PushSampling, _place
 from skillplan.solvers import CoordinateSearch
 
 NO_BOXES = (torch.zeros(0, 3, dtype=torch.float64), torch.zeros(0, 3, dtype=torch.float64))
@@ -263,11 +268,12 @@ def test_one_planning_stack():
     import skillplan.skills
 
     package = Path(skillplan.skills.__file__).parent
-    sources = {p.name: p.read_text() for p in package.glob("*.py")}
+    sources = {str(p.relative_to(package)): p.read_text() for p in package.rglob("*.py")}
+    sources["bench/solve.py"] = (package.parent / "bench" / "solve.py").read_text()
     for name, text in sources.items():
         for core in ("cem_refit", "cem_sample", "chain_samples", "log_prob(final"):
             assert core not in text, f"skills/{name} uses {core!r}: that is the core's job"
     # the Problem's dynamics, the one-push predictions of the E.3 comparison and the
     # benchmark of the model's throughput
     samplers = sorted(n for n, t in sources.items() if "model.sample(" in t)
-    assert samplers == ["e3.py", "push_problem.py", "solve_bench.py"], samplers
+    assert samplers == ["bench/solve.py", "model/e3.py", "plan/problem.py"], samplers

@@ -7,16 +7,16 @@ import pytest
 import torch
 from scipy.spatial import ConvexHull
 
-from skillplan.skills._poses import ee_quaternion, to_object_frame
-from skillplan.skills.costs import (
+from skillplan.skills.objects.geometry import ObjectGeometry
+from skillplan.skills.objects.poses import ee_quaternion, to_object_frame
+from skillplan.skills.plan.costs import (
     box_penetration,
     box_signed_distance,
     path_penetration,
     pose_penetration,
 )
-from skillplan.skills.object_geometry import ObjectGeometry
-from skillplan.skills.pushes import PushGeometry
-from skillplan.skills.sampling import PushSampling, _Frame, _place, _segment
+from skillplan.skills.plan.pushes import PushGeometry
+from skillplan.skills.sim.sampling import PushSampling, _Frame, _place, _segment
 
 RADIUS = 0.01
 
@@ -172,8 +172,8 @@ def brute_object(verts, centers, halves):
 def test_pre_checked_penetration_equals_the_full_computation(geometry, pushes):
     """Random hulls and paths around a dense cabinet: the bounding-box pre-checks skip
     only what cannot touch a box (some near, some far, some touching a face exactly)."""
-    from skillplan.skills.cabinet import load_scene
-    from skillplan.skills.solve import _box_tensors
+    from skillplan.skills.plan.solve import _box_tensors
+    from skillplan.skills.scenes.cabinet import load_scene
 
     centers, halves = _box_tensors(load_scene("cabinet-dense"))
     gen = torch.Generator().manual_seed(0)

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from skillplan.skills._poses import ee_quaternion, quat_to_matrix
-from skillplan.skills._pybullet import pb
-from skillplan.skills.bottle import BottleSpec
-from skillplan.skills.collect import CollectSpec, fingerprint
-from skillplan.skills.object_geometry import ObjectGeometry, classify_poses
-from skillplan.skills.sampling import (
+from skillplan.skills.data.collect import CollectSpec, fingerprint
+from skillplan.skills.objects.bottle import BottleSpec
+from skillplan.skills.objects.geometry import ObjectGeometry, classify_poses
+from skillplan.skills.objects.poses import ee_quaternion, quat_to_matrix
+from skillplan.skills.sim.bullet import pb
+from skillplan.skills.sim.sampling import (
     PushSampling,
     principal_yaws,
     push_from_object_frame,
@@ -23,7 +23,7 @@ from skillplan.skills.sampling import (
     randomized_push,
     sample_push,
 )
-from skillplan.skills.scene import PushScene, SceneConfig, SimSettings, push_profile
+from skillplan.skills.sim.scene import PushScene, SceneConfig, SimSettings, push_profile
 
 UPRIGHT = np.array([0.68, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
@@ -62,7 +62,7 @@ def test_bottle_mesh_is_watertight_and_sized():
 def test_the_generator_makes_the_shipped_bottle_up_to_triangulation():
     """Any manifold3d release: same solid (volume, area, centre of mass), deterministic."""
     pytest.importorskip("manifold3d")
-    from skillplan.skills.bottle_mesh import make_bottle_mesh
+    from skillplan.skills.objects.bottle_mesh import make_bottle_mesh
 
     fresh, shipped = make_bottle_mesh(), ObjectGeometry.load().mesh
     assert fresh.is_watertight and fresh.body_count == 1

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from skillplan._paths import SCENES_DIR
-from skillplan.skills.checkpoint import card_path
-from skillplan.skills.solve import DEFAULT_MODEL
+from skillplan.skills.model.checkpoint import card_path
+from skillplan.skills.plan.solve import DEFAULT_MODEL
 from tests.tasks.check import check_cli_errors
 from tests.test_viz import read_rrd
 

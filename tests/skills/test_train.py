@@ -18,10 +18,10 @@ import skillplan.cli  # registers collect
 import skillplan.cli.train  # noqa: F401 - registers train
 from skillplan._paths import TRAINING_DIR
 from skillplan.cli.common import app
-from skillplan.skills.checkpoint import load_model
-from skillplan.skills.dataset import DatasetError, load_dataset, manifest_digest
-from skillplan.skills.models import ModelSpec
-from skillplan.skills.train import TrainConfig, load_config, tipping_height, train
+from skillplan.skills.data.dataset import DatasetError, load_dataset, manifest_digest
+from skillplan.skills.model.checkpoint import load_model
+from skillplan.skills.model.networks import ModelSpec
+from skillplan.skills.model.train import TrainConfig, load_config, tipping_height, train
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "data" / "push-sample"
@@ -178,7 +178,7 @@ def test_the_cards_collect_command_regenerates_a_focused_dataset(tmp_path: Path)
     import shlex
 
     from skillplan.cli.train import _collect_command
-    from skillplan.skills.dataset import read_manifest
+    from skillplan.skills.data.dataset import read_manifest
 
     runner = CliRunner()
     first, second = tmp_path / "a", tmp_path / "b"

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from skillplan.tasks import arm
-from skillplan.tasks.arm_goal import (
+from skillplan.tasks.arm.goal import (
     FACE_NORMALS,
     SUGAR_BOX_DIMS,
     Table,
@@ -25,9 +25,9 @@ from skillplan.tasks.arm_goal import (
     grasp_mixture,
     random_object_poses,
 )
-from skillplan.tasks.arm_ik import solve_ik
-from skillplan.tasks.arm_kinematics import PALM_OFFSET, KukaIiwa, urdf_path
-from skillplan.tasks.arm_planner import ArmDynamics, component_distances, execute, plan_reach
+from skillplan.tasks.arm.ik import solve_ik
+from skillplan.tasks.arm.kinematics import PALM_OFFSET, KukaIiwa, urdf_path
+from skillplan.tasks.arm.planner import ArmDynamics, component_distances, execute, plan_reach
 from tests.tasks.check import check_task
 
 REQUIRED = (

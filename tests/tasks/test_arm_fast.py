@@ -9,13 +9,13 @@ import torch
 from skillplan.distributions.pose import quaternion_outer
 from skillplan.propagation import GaussianBelief, UnscentedTransform, rollout
 from skillplan.tasks import arm
-from skillplan.tasks.arm_chain import BatchLastFK, ChainFactors, palm_jacobian, rotation_log
-from skillplan.tasks.arm_density import PalmGoalDensity
-from skillplan.tasks.arm_dynamics import ArmDynamics, ClampedUnscented
-from skillplan.tasks.arm_goal import Table, grasp_mixture, random_object_poses
-from skillplan.tasks.arm_ik import levenberg_marquardt, levenberg_marquardt_fast, solve_ik
-from skillplan.tasks.arm_kinematics import KukaIiwa
-from skillplan.tasks.arm_planner import plan_reach, reach_problem
+from skillplan.tasks.arm.chain import BatchLastFK, ChainFactors, palm_jacobian, rotation_log
+from skillplan.tasks.arm.density import PalmGoalDensity
+from skillplan.tasks.arm.dynamics import ArmDynamics, ClampedUnscented
+from skillplan.tasks.arm.goal import Table, grasp_mixture, random_object_poses
+from skillplan.tasks.arm.ik import levenberg_marquardt, levenberg_marquardt_fast, solve_ik
+from skillplan.tasks.arm.kinematics import KukaIiwa
+from skillplan.tasks.arm.planner import plan_reach, reach_problem
 
 ROBOT = KukaIiwa()
 Q0 = torch.tensor(arm.START_CONFIG, dtype=torch.float64)

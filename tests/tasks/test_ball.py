@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from skillplan.fitting import fit_gaussian
 from skillplan.propagation import GaussianBelief, UnscentedTransform, chain_samples, rollout
 from skillplan.tasks import ball
-from skillplan.tasks.ball_dynamics import (
+from skillplan.tasks.ball.dynamics import (
     BallDynamics,
     NoiseAmplifier,
     euler_stopping_distance,

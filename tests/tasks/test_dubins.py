@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 
 from skillplan.propagation import GaussianBelief, UnscentedTransform, rollout
 from skillplan.tasks import dubins
-from skillplan.tasks.dubins_goals import ellipse_union_probability
-from skillplan.tasks.dubins_map import DEFAULT_WORLD, REDUCED_WORLD, DubinsCar
+from skillplan.tasks.dubins.goals import ellipse_union_probability
+from skillplan.tasks.dubins.map import DEFAULT_WORLD, REDUCED_WORLD, DubinsCar
 from tests.tasks.check import check_task
 
 D = torch.float64

@@ -19,15 +19,15 @@ from skillplan.distributions import Gaussian
 from skillplan.losses import kl_divergence
 from skillplan.solvers import horizon_from_divergence
 from skillplan.tasks import intercept
-from skillplan.tasks.intercept_config import Config, obstacle_violation
-from skillplan.tasks.intercept_loop import adaptive_horizon
-from skillplan.tasks.kalman import (
+from skillplan.tasks.intercept.config import Config, obstacle_violation
+from skillplan.tasks.intercept.kalman import (
     double_integrator,
     kalman_predict,
     kalman_project,
     kalman_update,
     white_noise_acceleration,
 )
+from skillplan.tasks.intercept.loop import adaptive_horizon
 from tests.tasks.check import check_cli_errors, check_task
 
 D = torch.float64
