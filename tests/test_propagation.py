@@ -10,6 +10,7 @@ import torch
 from filterpy.kalman import JulierSigmaPoints, unscented_transform
 
 from skillplan.propagation import (
+    DragPointMass,
     Dynamics,
     GaussianBelief,
     LinearDynamics,
@@ -399,11 +400,9 @@ def test_batch_last_needs_the_flag_and_a_large_batch(monkeypatch):
 
 
 def test_drag_point_mass_matches_its_equations_in_either_layout():
-    """The benchmark system (per-component arithmetic) against ``a' = u - c |v| v``,
+    """The example nonlinear system (per-component arithmetic) against ``a' = u - c |v| v``,
     ``v' = v + dt a'``, ``p' = p + dt v`` written with ``norm``, on contiguous and
     batch-last inputs."""
-    from skillplan.bench.core import DragPointMass
-
     dyn = DragPointMass()
     g = torch.Generator().manual_seed(5)
     x = torch.randn(6, 13, 40, dtype=D, generator=g).permute(2, 1, 0)  # batch-last view

@@ -2,6 +2,14 @@
 
 Each figure compares two implementations on identical inputs, timed alternately
 (:func:`skillplan.timing.interleaved`) so that load changes hit both alike, and reports
-medians and the load. :mod:`~skillplan.bench.core` times batching and solver overhead,
-:mod:`~skillplan.bench.solve` a full skill solve against another source tree.
+medians and the load. One module per command (``bench cli``, which times the command
+line itself, lives with it in :mod:`skillplan.cli.startup_bench`):
+
+- :mod:`~skillplan.bench.core`: batching and solver overhead (``bench core``).
+- :mod:`~skillplan.bench.plan`: the analytic tasks' plan times (``bench plan``), one
+  module per task: :mod:`~skillplan.bench.dubins`, :mod:`~skillplan.bench.ball`,
+  :mod:`~skillplan.bench.intercept`, :mod:`~skillplan.bench.arm`.
+- :mod:`~skillplan.bench.collect`: the push collector's throughput (``bench collect``).
+- :mod:`~skillplan.bench.solve`: the skill planner, and a full solve against another
+  source tree (``bench solve``).
 """

@@ -16,7 +16,7 @@ from torch import Tensor
 from skillplan.distributions import Gaussian
 from skillplan.planning import Problem
 from skillplan.propagation import (
-    Dynamics,
+    DragPointMass,
     GaussianBelief,
     LinearDynamics,
     MeanOnly,
@@ -26,37 +26,6 @@ from skillplan.propagation import (
 from skillplan.propagation.unscented import BATCH_LAST_MIN
 from skillplan.solvers import MPPI
 from skillplan.timing import interleaved, load_average, median_times
-
-
-class DragPointMass(Dynamics):
-    """6-D planar point mass (p, v, a) with quadratic drag: a smooth nonlinear test system.
-
-    ``a' = u - drag |v| v``, ``v' = v + dt a'``, ``p' = p + dt v``; written per component
-    into one output in the input's memory layout (``batch_last``), so it is as fast on
-    the unscented rollout's batch-last sigma points as on a contiguous batch.
-    """
-
-    state_dim, action_dim = 6, 2
-    batch_last = True
-
-    def __init__(self, dt: float = 0.05, drag: float = 0.3, noise: float = 1e-4) -> None:
-        self.dt, self.drag, self.noise = dt, drag, noise
-        self._noise: dict[tuple[torch.dtype, torch.device], Tensor] = {}
-
-    def __call__(self, x: Tensor, u: Tensor) -> Tensor:
-        out = torch.empty_like(x)
-        v = x[..., 2:4]
-        speed = torch.hypot(x[..., 2], x[..., 3]).unsqueeze_(-1)
-        a = torch.addcmul(u, v, speed, value=-self.drag, out=out[..., 4:6])
-        torch.add(x[..., 0:2], v, alpha=self.dt, out=out[..., 0:2])
-        torch.add(v, a, alpha=self.dt, out=out[..., 2:4])
-        return out
-
-    def process_noise(self, x: Tensor, u: Tensor) -> Tensor:
-        key = (x.dtype, x.device)
-        if key not in self._noise:
-            self._noise[key] = self.noise * torch.eye(6, dtype=x.dtype, device=x.device)
-        return self._noise[key].expand(*x.shape, 6)
 
 
 def bench_unscented_rollout(

@@ -52,24 +52,14 @@ def plan(
 
     Example: skillplan bench plan --task dubins --task ball --json bench-plan.json
     """
-    from skillplan.tasks import TASKS, check_task, get_task
+    from skillplan.tasks import TASKS, check_task
 
     check_outputs({"--json": json_path})
     names = [check_task(name) for name in task or list(TASKS)]  # unknown names fail first
-    import torch
-
-    from skillplan.timing import load_average
+    from skillplan.bench.plan import bench_plan
 
     seed_everything(seed)
-    modules = {name: get_task(name) for name in names}
-    load_before = load_average()
-    report = {name: module.benchmark(quick=quick) for name, module in modules.items()}
-    report = {
-        **report,
-        "seed": seed,
-        "threads": torch.get_num_threads(),
-        "load_average": {"before": load_before, "after": load_average()},
-    }
+    report = bench_plan(names, quick=quick, seed=seed)
     emit(report, json_path, summaries.timings(report))
 
 

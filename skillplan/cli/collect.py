@@ -154,11 +154,12 @@ def bench_collect(
         check_positive_int("repeats", repeats)
     check_positive_int("workers", workers)
     CollectSpec(pushes=pushes, seed=seed, scene=SceneConfig(pusher=pusher))  # as the runs
-    from skillplan.skills.data.collect import benchmark, benchmark_backends
+    from skillplan.bench.collect import bench_collect as run_bench
+    from skillplan.bench.collect import bench_collect_backends as run_backends_bench
 
     seed_everything(seed)
     if backend == "ray":
-        report = benchmark_backends(pushes, workers, repeats, pusher, seed)
+        report = run_backends_bench(pushes, workers, repeats, pusher, seed)
     else:
-        report = benchmark(pushes, workers, pusher, seed, repeats)
+        report = run_bench(pushes, workers, pusher, seed, repeats)
     emit(report, json_path, summaries.timings(report))

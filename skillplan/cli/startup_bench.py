@@ -101,7 +101,7 @@ def bench_cli(
     trees = {"after": Path(__file__).resolve().parents[2]}
     if before is not None:
         trees["before"] = source_tree(before)
-    from skillplan.bench.core import load_average  # torch, in this process only
+    from skillplan.timing import load_average  # torch, in this process only
 
     helps = [("--help",)] if quick else help_cases(app)
     repeats = 1 if quick else repeats

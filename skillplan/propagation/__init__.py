@@ -17,7 +17,7 @@ dynamics are chained through particles instead (Sec. 8.5).
 
 from skillplan.propagation.beliefs import GaussianBelief, ParticleBelief
 from skillplan.propagation.chaining import MonteCarloChain, ParticleTrajectory, chain_samples
-from skillplan.propagation.dynamics import Dynamics, LinearDynamics
+from skillplan.propagation.dynamics import DragPointMass, Dynamics, LinearDynamics
 from skillplan.propagation.rollout import BeliefTrajectory, rollout
 from skillplan.propagation.unscented import (
     MeanOnly,
@@ -28,6 +28,7 @@ from skillplan.propagation.unscented import (
 
 __all__ = [
     "BeliefTrajectory",
+    "DragPointMass",
     "Dynamics",
     "GaussianBelief",
     "LinearDynamics",

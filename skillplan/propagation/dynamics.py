@@ -7,7 +7,7 @@ from torch import Tensor
 
 from skillplan._validation import check_finite
 
-__all__ = ["Dynamics", "LinearDynamics"]
+__all__ = ["DragPointMass", "Dynamics", "LinearDynamics"]
 
 
 class Dynamics:
@@ -63,3 +63,35 @@ class LinearDynamics(Dynamics):
 
     def process_noise(self, x: Tensor, u: Tensor) -> Tensor | None:
         return None if self.noise is None else self.noise.expand(*x.shape, x.shape[-1])
+
+
+class DragPointMass(Dynamics):
+    """6-D planar point mass ``x = (p, v, a)`` with quadratic drag: a smooth nonlinear example.
+
+    ``a' = u - drag |v| v``, ``v' = v + dt a'``, ``p' = p + dt v`` (``u``: ``[..., 2]``),
+    with process noise ``noise I``; written per component into one output in the
+    input's memory layout (``batch_last``), so it is as fast on the unscented rollout's
+    batch-last sigma points as on a contiguous batch (tests, ``skillplan bench core``).
+    """
+
+    state_dim, action_dim = 6, 2
+    batch_last = True
+
+    def __init__(self, dt: float = 0.05, drag: float = 0.3, noise: float = 1e-4) -> None:
+        self.dt, self.drag, self.noise = dt, drag, noise
+        self._noise: dict[tuple[torch.dtype, torch.device], Tensor] = {}
+
+    def __call__(self, x: Tensor, u: Tensor) -> Tensor:
+        out = torch.empty_like(x)
+        v = x[..., 2:4]
+        speed = torch.hypot(x[..., 2], x[..., 3]).unsqueeze_(-1)
+        a = torch.addcmul(u, v, speed, value=-self.drag, out=out[..., 4:6])
+        torch.add(x[..., 0:2], v, alpha=self.dt, out=out[..., 0:2])
+        torch.add(v, a, alpha=self.dt, out=out[..., 2:4])
+        return out
+
+    def process_noise(self, x: Tensor, u: Tensor) -> Tensor:
+        key = (x.dtype, x.device)
+        if key not in self._noise:
+            self._noise[key] = self.noise * torch.eye(6, dtype=x.dtype, device=x.device)
+        return self._noise[key].expand(*x.shape, 6)

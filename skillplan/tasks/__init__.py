@@ -8,7 +8,8 @@ Every task module follows one contract, which ``tests/tasks/check.py`` checks:
   evaluates) the task, returns a JSON-serialisable report with the keys of
   ``DESIGN.md`` plus ``seed`` and ``config``; ``rerun`` is an ``.rrd`` path.
   Same seed, same report (wall times aside). Bad input raises ``ValueError``.
-- ``benchmark(quick=False) -> dict``: timings for ``skillplan bench plan``.
+
+Their timings (``skillplan bench plan``) live in :mod:`skillplan.bench.plan`.
 """
 
 from __future__ import annotations

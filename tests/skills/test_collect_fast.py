@@ -5,10 +5,9 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from skillplan.skills.data.collect import COLLECTORS, CollectSpec, benchmark, collect
+from skillplan.skills.data.collect import CollectSpec, collect
 from skillplan.skills.data.simulate import simulate_pushes
 from skillplan.skills.objects.files import load_object
 from skillplan.skills.sim.noop import sample_noops, sample_noops_fast
@@ -65,11 +64,3 @@ def test_fast_rows_and_datasets_are_the_plain_ones(tmp_path: Path):
         collect(out, spec, workers=1, fast=fast)
         digests.append({p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.iterdir()})
     assert digests[0] == digests[1]
-
-
-def test_benchmark_interleaves_raw_and_collector_runs():
-    report = benchmark(pushes=8, workers=1, repeats=2)
-    assert set(report["runs"]) == {"raw", *COLLECTORS}
-    assert all(len(run["all"]) == 2 for run in report["runs"].values())
-    assert report["ratio"] == pytest.approx(report["pushes_per_s"] / report["raw_pushes_per_s"])
-    assert all(np.isfinite(r["of_medians"]) for r in report["ratios"].values())

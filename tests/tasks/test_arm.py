@@ -324,13 +324,6 @@ def test_cli_reduced_run_writes_json(tmp_path):
     assert set(REQUIRED) <= set(report)
 
 
-def test_benchmark_quick_reports_plan_time():
-    result = arm.benchmark(quick=True)
-    assert result["plan_time_s_median"] > 0 and result["fk_configs_per_s"] > 0
-    new, old = result["per_fk"]["serial"], result["per_fk"]["pytorch_kinematics (old)"]
-    assert new["plan_costs"] == pytest.approx(old["plan_costs"], rel=1e-9)  # same plans
-
-
 @pytest.mark.slow
 def test_bigger_run_reaches_reachable_components():
     config = arm.Config(object_poses=10, trials=2)

@@ -319,12 +319,6 @@ def test_cli_writes_report_figure_and_recording(tmp_path) -> None:
     assert "skillplan plan ball --objective" in help_text
 
 
-def test_benchmark_quick_reports_plan_times() -> None:
-    result = ball.benchmark(quick=True)
-    for name in ("kl", "deterministic"):
-        assert set(result[name]) >= {"plan_s_median", "iterations", "samples", "horizon"}
-
-
 # --- full settings -----------------------------------------------------------
 
 

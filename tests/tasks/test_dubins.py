@@ -392,15 +392,3 @@ def test_paper_settings() -> None:
     for mode in (0, 1):  # the I-projection plans to the GMM mode its seed drives to
         gmm = dubins.run(dubins.Config(goal="gmm", init_mode=mode))
         assert gmm["feasible"] and gmm["mode_mahalanobis"][mode] <= 1.0
-
-
-@pytest.mark.slow
-def test_benchmark_reports_every_variant_with_the_same_outcome() -> None:
-    result = dubins.benchmark(quick=True)
-    for per_goal in result["per_goal"].values():
-        plans = {k: v for k, v in per_goal.items() if isinstance(v, dict)}
-        assert {"SLSQP", "SLSQP-jacrev (old)", "trust-constr"} <= set(plans)
-        assert all(r["plan_s_median"] > 0 and r["feasible"] for r in plans.values())
-        new, old = plans["SLSQP"], plans["SLSQP-jacrev (old)"]
-        assert new["iterations"] == old["iterations"] and new["homotopy"] == old["homotopy"]
-        assert new["cost"] == pytest.approx(old["cost"], rel=1e-6)

@@ -267,14 +267,6 @@ def test_rerun_and_figure(tmp_path: Path) -> None:
     assert rows["/world/target/path"] == 1 and rows["/world/obstacles"] == 1
 
 
-def test_benchmark_quick_reports_the_step_rate() -> None:
-    result = intercept.benchmark(quick=True)
-    assert result["steps"] == Config.reduced().steps
-    assert result["mpc_steps_per_s"] > 0 and result["plan_time_s_median"] > 0
-    assert result["mpc_steps_per_s_old"] > 0 and torch.get_num_threads() == 1
-    assert result["same_horizons"]  # the old projection chooses the same horizons
-
-
 # --------------------------------------------------------------------- bad input
 
 BAD_CONFIGS = [

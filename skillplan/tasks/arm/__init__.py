@@ -12,7 +12,6 @@ import importlib
 from typing import Any
 
 __all__ = [
-    "IMPLEMENTATIONS",
     "PAPER",
     "SEEDINGS",
     "START_CONFIG",
@@ -21,7 +20,6 @@ __all__ = [
     "IKSettings",
     "PlannerSettings",
     "Table",
-    "benchmark",
     "plan_trial",
     "run",
 ]

@@ -20,7 +20,6 @@ __all__ = [
     "Config",
     "Outcome",
     "Scene",
-    "benchmark",
     "plan_and_evaluate",
     "run",
     "summarize",

@@ -21,7 +21,6 @@ likelihood Gaussian fit of the terminal positions, and ``kl_to_goal = KL(fit || 
 from __future__ import annotations
 
 import dataclasses
-import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -29,10 +28,8 @@ from typing import Any
 import torch
 
 from skillplan.devices import check_recording, on_device
-from skillplan.distributions import Dirac
 from skillplan.fitting import fit_gaussian
 from skillplan.losses import kl_divergence
-from skillplan.solvers import CEM
 from skillplan.tasks.ball.config import (
     OBJECTIVES,
     PAPER_KL_TO_GOAL,
@@ -51,7 +48,6 @@ __all__ = [
     "Config",
     "Outcome",
     "Scene",
-    "benchmark",
     "plan_and_evaluate",
     "run",
     "summarize",
@@ -138,29 +134,3 @@ def run(
         if figure is not None:
             ball_viz.plot(outcome, config, scene, figure)
     return report
-
-
-def benchmark(quick: bool = False) -> dict[str, Any]:
-    """Wall time of one ball CEM plan (``kl``, I = 50, N = 500, H = 100; reduced if ``quick``)."""
-    result: dict[str, Any] = {"threads": torch.get_num_threads()}
-    for objective in ("kl", "deterministic"):
-        config = Config.reduced(objective=objective) if quick else Config(objective=objective)
-        scene = Scene.from_config(config)
-        goal = scene.goal if objective == "kl" else Dirac(scene.goal.loc)
-        problem = scene.problem(config, goal)
-        solver = CEM(
-            config.cem_samples, config.cem_elites, config.cem_iterations, config.cem_init_variance
-        )
-        init = scene.initial_guess(problem, scene.goal.loc, config.max_speed)
-        times = [
-            solver.solve(problem, init=init, seed=s).wall_time_s for s in range(2 if quick else 3)
-        ]
-        result[objective] = {
-            "plan_s_median": statistics.median(times),
-            "plan_s": times,
-            "iterations": config.cem_iterations,
-            "samples": config.cem_samples,
-            "horizon": config.horizon,
-            "propagator": "unscented" if objective == "kl" else "mean-only",
-        }
-    return result

@@ -15,7 +15,6 @@ __all__ = [
     "Config",
     "Seed",
     "Setup",
-    "benchmark",
     "bounds_constraint",
     "build",
     "clearance",

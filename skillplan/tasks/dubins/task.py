@@ -27,8 +27,6 @@ fails, so the plan goes round (paper Fig. 3f).
 from __future__ import annotations
 
 import dataclasses
-import functools
-import importlib.util
 import math
 import os
 import time
@@ -52,13 +50,11 @@ from skillplan.tasks.dubins.problem import (
     obstacle_constraint,
     position,
 )
-from skillplan.timing import interleaved
 
 __all__ = [
     "Config",
     "Seed",
     "Setup",
-    "benchmark",
     "bounds_constraint",
     "build",
     "clearance",
@@ -248,56 +244,3 @@ def run(
         if figure is not None:
             plot_plan(figure, config, setup, traj, report)
     return report
-
-
-BENCH_GOALS = ("uniform", "dirac")
-
-
-def benchmark(quick: bool = False, repeats: int = 3) -> dict[str, Any]:
-    """Wall time per Dubins plan at the paper's settings (reduced if ``quick``).
-
-    For the uniform and the Dirac goal (``auto`` seeds): SLSQP with the batched
-    central-difference Jacobian against the same with ``torch.func.jacrev`` (the old
-    implementation), ``repeats`` times each, interleaved; then, side by side, one
-    plan each with trust-constr and, when Drake is installed, SNOPT and IPOPT
-    (multiple shooting). Medians, with each variant's plan outcome.
-    """
-    compared = {"SLSQP": ("SLSQP", "central"), "SLSQP-jacrev (old)": ("SLSQP", "jacrev")}
-    others = {"trust-constr": ("trust-constr", "central")}
-    if importlib.util.find_spec("pydrake") is not None:
-        others.update({"snopt": ("snopt", "central"), "ipopt": ("ipopt", "central")})
-    make = Config.reduced if quick else Config
-    repeats = 1 if quick else repeats
-    results: dict[str, Any] = {}
-    for goal in BENCH_GOALS:
-        plans = {
-            name: functools.partial(run, make(goal=goal, backend=b, derivatives=d))
-            for name, (b, d) in (compared | others).items()
-        }
-        runs = interleaved({k: plans[k] for k in compared}, repeats)
-        runs |= interleaved({k: plans[k] for k in others}, 1)
-        per_variant: dict[str, Any] = {name: _plan_summary(r) for name, r in runs.items()}
-        per_variant["speedup_over_jacrev"] = (
-            runs["SLSQP-jacrev (old)"]["median_s"] / runs["SLSQP"]["median_s"]
-        )
-        results[goal] = per_variant
-    return {
-        "task": "dubins",
-        "settings": "reduced" if quick else "paper",
-        "repeats": repeats,
-        "per_goal": results,
-    }
-
-
-def _plan_summary(runs: dict[str, Any]) -> dict[str, Any]:
-    report = runs["result"]
-    return {
-        "plan_s_median": runs["median_s"],
-        "plan_s": runs["times_s"],
-        "iterations": sum(a["iterations"] for a in report["attempts"]),
-        "solver_runs": len(report["attempts"]),
-        "feasible": report["feasible"],
-        "goal_reached": report["goal_reached"],
-        "homotopy": report["homotopy"],
-        "cost": report["cost"],
-    }

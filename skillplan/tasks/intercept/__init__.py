@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["Config", "Episode", "benchmark", "run", "simulate", "study", "summarize"]
+__all__ = ["Config", "Episode", "run", "simulate", "study", "summarize"]
 
 
 def __getattr__(name: str) -> Any:
