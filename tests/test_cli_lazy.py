@@ -23,7 +23,7 @@ _HELP_SCRIPT = """
 import json, sys
 from typer.testing import CliRunner
 from skillplan.cli import app
-from skillplan.cli.startup_bench import help_cases
+from skillplan.cli.cases import help_cases
 runner = CliRunner()
 codes = {" ".join(case): runner.invoke(app, list(case)).exit_code for case in help_cases(app)}
 print(json.dumps({"codes": codes, "loaded": [m for m in HEAVY if m in sys.modules]}))
@@ -236,7 +236,7 @@ def test_argument_errors_answer_in_the_same_line_before_the_heavy_imports(tmp_pa
 def test_every_command_has_a_fast_argument_error(tmp_path: Path):
     """The cases above and ``bench cli``'s cover every command."""
     from skillplan.cli import app
-    from skillplan.cli.startup_bench import ERROR_CASES, help_cases
+    from skillplan.cli.cases import ERROR_CASES, help_cases
 
     commands = {case[:-1] for case in help_cases(app) if len(case) > 1}
     commands -= {(g.name,) for g in app.registered_groups}

@@ -2,8 +2,7 @@
 
 Each figure compares two implementations on identical inputs, timed alternately
 (:func:`skillplan.timing.interleaved`) so that load changes hit both alike, and reports
-medians and the load. One module per command (``bench cli``, which times the command
-line itself, lives with it in :mod:`skillplan.cli.startup_bench`):
+medians and the load. One module per command:
 
 - :mod:`~skillplan.bench.core`: batching and solver overhead (``bench core``).
 - :mod:`~skillplan.bench.plan`: the analytic tasks' plan times (``bench plan``), one
@@ -12,4 +11,6 @@ line itself, lives with it in :mod:`skillplan.cli.startup_bench`):
 - :mod:`~skillplan.bench.collect`: the push collector's throughput (``bench collect``).
 - :mod:`~skillplan.bench.solve`: the skill planner, and a full solve against another
   source tree (``bench solve``).
+- :mod:`~skillplan.bench.cli`: how fast the command line answers (``bench cli``; its
+  cases, read off the app, are :mod:`skillplan.cli.cases`).
 """

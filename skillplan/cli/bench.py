@@ -141,11 +141,19 @@ def cli(
 
     Example: skillplan bench cli --before /tmp/cli-before --json bench-cli.json
     """
+    from skillplan._checks import check_positive_int
+    from skillplan._paths import source_tree
     from skillplan.cli import app
-    from skillplan.cli.startup_bench import bench_cli
+    from skillplan.cli.cases import ERROR_CASES, help_cases
 
     check_outputs({"--json": json_path})
-    report = bench_cli(app, repeats=repeats, quick=quick, before=before)
+    check_positive_int("repeats", repeats)
+    if before is not None:
+        source_tree(before)
+    helps = [("--help",)] if quick else help_cases(app)
+    from skillplan.bench.cli import bench_cli  # torch (the load), in this process only
+
+    report = bench_cli([*helps, *ERROR_CASES], repeats=1 if quick else repeats, before=before)
     emit(report, json_path, summaries.startup(report))
 
 

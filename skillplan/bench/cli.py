@@ -1,9 +1,9 @@
 """``skillplan bench cli``: how fast the command line answers (issue 15: within 0.5 s).
 
 Each case is one ``python -m skillplan.cli ARGS`` in a fresh process, timed from
-start to exit: ``--help`` of the root and of every command, and argument errors (at
-least one per command, each refused before torch loads). The cases run in turns
-(case 1, case 2, ..., then again), so that a change in the machine's load hits all
+start to exit (the cases: :mod:`skillplan.cli.cases`, ``--help`` of the root and of
+every command, and argument errors, each refused before torch loads). The cases run in
+turns (case 1, case 2, ..., then again), so that a change in the machine's load hits all
 alike; the figure of a case is its median. ``before`` times the same cases against
 another source tree (e.g. ``git archive OLD | tar -x -C /tmp/old``) in the same turns.
 """
@@ -16,49 +16,16 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import typer
-
+import skillplan
 from skillplan._checks import check_positive_int
 from skillplan._paths import source_tree
+from skillplan.timing import load_average
 
-__all__ = ["ERROR_CASES", "bench_cli", "help_cases"]
-
-ERROR_CASES: tuple[tuple[str, ...], ...] = (
-    ("solve", "--scene", "nosuch"),
-    ("solve", "--execute", "-1"),
-    ("solve", "--particles", "1000000000"),
-    ("solve", "--model", "{tmp}/missing.safetensors"),
-    ("plan", "dubins", "--goal-center", "100,0"),
-    ("plan", "ball", "--goal-cov", "0.01,0.02,0.02,0.01"),
-    ("plan", "intercept", "--horizon-min", "30"),
-    ("plan", "arm", "--seeding", "nope"),
-    ("collect", "--out", "{tmp}/data", "--pushes", "1000000000000"),
-    ("collect", "--out", "{tmp}/data", "--pushes", "10", "--object", "nosuch"),
-    ("train", "--data", "{tmp}/missing", "--out", "{tmp}/m.safetensors"),
-    ("train", "--data", "{tmp}", "--out", "{tmp}/m.safetensors", "--config", "nope"),
-    ("reproduce", "--only", "nosuch"),
-    ("bench", "core", "--json", "{tmp}"),
-    ("bench", "plan", "--task", "nope"),
-    ("bench", "solve", "--scene", "nosuch"),
-    ("bench", "collect", "--pusher", "nope"),
-    ("bench", "cli", "--repeats", "0"),
-    ("solve", "--seed", "x"),  # a usage error (Typer's), for comparison
-)
-"""Argument errors, one or more per command; ``{tmp}``: an empty temporary directory."""
-
-
-def help_cases(app: typer.Typer) -> list[tuple[str, ...]]:
-    """``--help`` of the root, of each group and of every command of ``app``."""
-    cases: list[tuple[str, ...]] = [("--help",)]
-    cases += [(c.name or "", "--help") for c in app.registered_commands]
-    for group in app.registered_groups:
-        commands = group.typer_instance.registered_commands if group.typer_instance else []
-        cases.append((group.name or "", "--help"))
-        cases += [(group.name or "", c.name or "", "--help") for c in commands]
-    return cases
+__all__ = ["bench_cli"]
 
 
 def _run(tree: Path, args: tuple[str, ...], cwd: str) -> tuple[float, int, str]:
@@ -77,18 +44,17 @@ def _run(tree: Path, args: tuple[str, ...], cwd: str) -> tuple[float, int, str]:
 
 
 def bench_cli(
-    app: typer.Typer,
+    cases: Sequence[tuple[str, ...]],
     *,
     repeats: int = 5,
-    quick: bool = False,
     before: Path | None = None,
 ) -> dict[str, Any]:
     """Median wall times of the cases (see the module doc), in turns, with ``before``'s.
 
     Args:
-        app: the command line whose commands' ``--help`` are timed.
-        repeats: turns over all cases (``quick``: one turn, the root ``--help`` and
-            the argument errors only).
+        cases: the arguments of each case (``{tmp}``: an empty temporary directory);
+            those ending in ``--help`` count as help, the others as errors.
+        repeats: turns over all cases.
         before: another source tree, timed in the same turns.
 
     Returns:
@@ -98,16 +64,12 @@ def bench_cli(
         error was one ``skillplan: error:`` line.
     """
     check_positive_int("repeats", repeats)
-    trees = {"after": Path(__file__).resolve().parents[2]}
+    trees = {"after": Path(skillplan.__file__).resolve().parents[1]}
     if before is not None:
         trees["before"] = source_tree(before)
-    from skillplan.timing import load_average  # torch, in this process only
-
-    helps = [("--help",)] if quick else help_cases(app)
-    repeats = 1 if quick else repeats
     load_before = load_average()
     with tempfile.TemporaryDirectory() as tmp:
-        cases = [*helps, *(tuple(a.replace("{tmp}", tmp) for a in c) for c in ERROR_CASES)]
+        cases = [tuple(a.replace("{tmp}", tmp) for a in c) for c in cases]
         runs: dict[tuple[str, tuple[str, ...]], list[tuple[float, int, str]]] = {
             (t, c): [] for t in trees for c in cases
         }
