@@ -52,24 +52,14 @@ def plan(
 
     Example: skillplan bench plan --task dubins --task ball --json bench-plan.json
     """
-    from skillplan.tasks import TASKS, check_task, get_task
+    from skillplan.tasks import TASKS, check_task
 
     check_outputs({"--json": json_path})
     names = [check_task(name) for name in task or list(TASKS)]  # unknown names fail first
-    import torch
-
-    from skillplan.timing import load_average
+    from skillplan.bench.plan import bench_plan
 
     seed_everything(seed)
-    modules = {name: get_task(name) for name in names}
-    load_before = load_average()
-    report = {name: module.benchmark(quick=quick) for name, module in modules.items()}
-    report = {
-        **report,
-        "seed": seed,
-        "threads": torch.get_num_threads(),
-        "load_average": {"before": load_before, "after": load_average()},
-    }
+    report = bench_plan(names, quick=quick, seed=seed)
     emit(report, json_path, summaries.timings(report))
 
 
@@ -151,11 +141,19 @@ def cli(
 
     Example: skillplan bench cli --before /tmp/cli-before --json bench-cli.json
     """
+    from skillplan._checks import check_positive_int
+    from skillplan._paths import source_tree
     from skillplan.cli import app
-    from skillplan.cli.startup_bench import bench_cli
+    from skillplan.cli.cases import ERROR_CASES, help_cases
 
     check_outputs({"--json": json_path})
-    report = bench_cli(app, repeats=repeats, quick=quick, before=before)
+    check_positive_int("repeats", repeats)
+    if before is not None:
+        source_tree(before)
+    helps = [("--help",)] if quick else help_cases(app)
+    from skillplan.bench.cli import bench_cli  # torch (the load), in this process only
+
+    report = bench_cli([*helps, *ERROR_CASES], repeats=1 if quick else repeats, before=before)
     emit(report, json_path, summaries.startup(report))
 
 
