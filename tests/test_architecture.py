@@ -23,6 +23,7 @@ LAYERS = [
         "_types",
         "_validation",
         "io",
+        "report",
         "timing",
         "devices",
         "backend",

@@ -202,10 +202,8 @@ def test_studies_on_ray_give_the_local_results(cluster: int):
     assert len(local["poses"]) == 2
     assert without_timings(arm.run(tiny, seed=3, backend="ray")) == without_timings(local)
     planner = PlannerConfig.reduced(1)
-    local = solve("cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2).report
-    distributed = solve(
-        "cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2, backend="ray"
-    ).report
+    local = solve("cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2)
+    distributed = solve("cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2, backend="ray")
     assert local["executions"] == 7 and without_timings(distributed) == without_timings(local)
 
 

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from skillplan.io import atomic_write_json, report_text
+from skillplan.report import Report
 
 if TYPE_CHECKING:
     import torch
@@ -230,10 +230,11 @@ def check_outputs(outputs: dict[str, Path | None], directories: tuple[str, ...] 
 
 def emit(report: dict[str, Any], json_path: Path | None, summary: list[str]) -> None:
     """Print ``summary`` (or, with ``--json -``, the report) and write the report
-    atomically to ``json_path`` if it names a file."""
+    atomically to ``json_path`` if it names a file (:class:`~skillplan.report.Report`)."""
+    report = report if isinstance(report, Report) else Report(report)
     if json_path == STDOUT:
-        typer.echo(report_text(report), nl=False)
+        typer.echo(report.to_json(), nl=False)
         return
     if json_path is not None:
-        atomic_write_json(json_path, report)
+        report.write(json_path)
     typer.echo("\n".join(summary))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -27,24 +25,6 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
-
-
-@contextmanager
-def _bars(enabled: bool) -> Iterator[Callable[[str, int], Callable[[], None]]]:
-    from tqdm.auto import tqdm
-
-    bars: list[tqdm] = []
-
-    def make(label: str, total: int) -> Callable[[], None]:
-        bar = tqdm(total=total, desc=label, disable=not enabled, leave=False)
-        bars.append(bar)
-        return lambda: bar.update()
-
-    try:
-        yield make
-    finally:
-        for bar in bars:
-            bar.close()
 
 
 @app.command("solve")
@@ -170,21 +150,19 @@ def solve(
 
     dev = check_device(device)
     seed_everything(seed)
-    with _bars(progress) as bars:
-        result = run_solve(
-            scene,
-            model,
-            config,
-            execute=execute,
-            seed=seed,
-            progress=bars,
-            replan=replan,
-            device=dev,
-            backend=backend,
-            workers=workers,
-            address=address,
-        )
-    report = result.report
+    report = run_solve(
+        scene,
+        model,
+        config,
+        execute=execute,
+        seed=seed,
+        progress=progress,
+        replan=replan,
+        device=dev,
+        backend=backend,
+        workers=workers,
+        address=address,
+    )
     if not report["reachable"]:
         typer.echo(
             f"skillplan: warning: no plan of up to {max_steps} pushes puts any predicted pose "
@@ -200,11 +178,11 @@ def solve(
     if rerun is not None:
         from skillplan.skills.plan.solve_record import record_solve
 
-        record_solve(result, rerun)
-        result.report["rerun"] = str(rerun)
+        record_solve(report, rerun)
+        report["rerun"] = str(rerun)
     if figure is not None:
         from skillplan.skills.plan.solve_record import plot_solve
 
-        plot_solve(result, figure)
-        result.report["figure"] = str(figure)
-    emit(result.report, json_path, summaries.solve(result.report))
+        plot_solve(report, figure)
+        report["figure"] = str(figure)
+    emit(report, json_path, summaries.solve(report))

@@ -204,7 +204,7 @@ def _solve(quick: bool, model: Path) -> list[Run]:
         def execute(seed: int, scene: str = scene) -> Report:
             from skillplan.skills.plan.solve import solve
 
-            return solve(scene, model, config, execute=executions, seed=seed).report
+            return solve(scene, model, config, execute=executions, seed=seed)
 
         runs.append(Run("solve", f"solve/{scene}", tuple(args), execute, solve_rows(scene)))
     return runs

@@ -9,6 +9,8 @@ import sys
 from types import ModuleType
 from typing import Any
 
+from skillplan.report import Report
+
 TIME_KEYS = ("wall_time_s", "time", "_s_")
 
 
@@ -27,13 +29,16 @@ def _strip_times(value: Any) -> Any:
 def check_task(module: ModuleType, config: Any, required: tuple[str, ...], seed: int = 0) -> dict:
     """Run ``module.run(config, seed=seed)`` twice and check the task contract.
 
-    Checks: the config is a dataclass; the report is JSON-serialisable, holds the
+    Checks: the config is a dataclass; the report is a :class:`Report` whose
+    ``to_json`` is the report's JSON; it is JSON-serialisable, holds the
     ``required`` keys, ``seed`` and ``config``; the same seed gives the same report
     (wall-clock fields excluded). Returns the report for task-specific assertions.
     """
     assert dataclasses.is_dataclass(config)
     report = module.run(config, seed=seed)
+    assert isinstance(report, Report)
     text = json.dumps(report)
+    assert json.loads(report.to_json()) == json.loads(text)
     missing = [k for k in (*required, "seed", "config", "wall_time_s") if k not in report]
     assert not missing, f"report lacks {missing}"
     assert report["seed"] == seed

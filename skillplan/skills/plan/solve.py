@@ -4,16 +4,17 @@
 model (refusing a model trained on another object), generates the goal mixture
 (App. E.1), plans with :class:`~skillplan.skills.plan.planner.SkillPlanner` and
 optionally executes the plan ``execute`` times
-(:func:`~skillplan.skills.plan.execute.execute_plan`). It returns the report (the keys
-of ``skillplan solve --json``) and the pieces a recording or a figure needs
-(:class:`SolveResult`).
+(:func:`~skillplan.skills.plan.execute.execute_plan`). It returns a
+:class:`~skillplan.report.Report` (the keys of ``skillplan solve --json``) that also
+holds the pieces a recording or a figure needs (:class:`SolveResult`).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ from torch import Tensor
 
 from skillplan._paths import DEFAULT_MODEL, MODELS_DIR
 from skillplan._schema import read_json
+from skillplan.report import Report
 from skillplan.skills.model.checkpoint import card_path, load_model, read_card
 from skillplan.skills.objects.geometry import ObjectGeometry
 from skillplan.skills.plan.execute import Execution, Replanner, execute_plan
@@ -46,17 +48,32 @@ __all__ = [
 ]
 
 
-@dataclass
-class SolveResult:
-    """Everything :func:`solve` produced."""
+class SolveResult(Report):
+    """:func:`solve`'s report (JSON keys) and, as attributes, what it planned with: the
+    loaded scene, the object's geometry, the goal, the plan, the executions and the
+    push geometry (not JSON: what :mod:`~skillplan.skills.plan.solve_record` draws)."""
 
-    report: dict[str, Any]
     scene: SceneBase
     geometry: ObjectGeometry
     goal: GoalSet
     plan: SkillPlan
     executions: list[Execution]
     pushes: PushGeometry
+
+    def __init__(
+        self,
+        report: dict[str, Any],
+        *,
+        scene: SceneBase,
+        geometry: ObjectGeometry,
+        goal: GoalSet,
+        plan: SkillPlan,
+        executions: list[Execution],
+        pushes: PushGeometry,
+    ) -> None:
+        super().__init__(report)
+        self.scene, self.geometry, self.goal = scene, geometry, goal
+        self.plan, self.executions, self.pushes = plan, executions, pushes
 
 
 def check_model_object(checkpoint: Path, geometry: ObjectGeometry) -> dict[str, Any]:
@@ -215,7 +232,7 @@ def solve(
     *,
     execute: int = 0,
     seed: int = 0,
-    progress: Callable[[str, int], Callable[[], None]] | None = None,
+    progress: bool = False,
     replan: bool = False,
     device: str | torch.device = "cpu",
     backend: str = "local",
@@ -231,8 +248,7 @@ def solve(
         config: planner settings.
         execute: PyBullet executions of the plan (0: none).
         seed: seeds the planner (and, offset, the executions).
-        progress: ``progress(label, total)`` returns a callback ticked once per unit
-            of work (CEM iterations, then executions).
+        progress: tqdm bars on stderr over the solver iterations, then the executions.
         replan: execute closed loop, re-planning after each push
             (:func:`~skillplan.skills.plan.execute.execute_plan`).
         device: where the push model draws its samples (``cpu`` or ``cuda``); the
@@ -249,32 +265,32 @@ def solve(
     setup = prepare(scene, model_path, device)
     loaded, goal = setup.scene, setup.goal
     searches = config.max_steps + config.restarts  # at most
-    tick = progress("plan", config.iterations * searches) if progress else None
-    with torch.inference_mode():
-        plan = setup.planner(config).solve(seed, tick)
+    with _bar("plan", config.iterations * searches, progress) as tick:
+        with torch.inference_mode():
+            plan = setup.planner(config).solve(seed, tick)
     plan_time = time.perf_counter() - start
     if not math.isfinite(plan.cost):
         raise RuntimeError(f"the planner found no finite-cost plan for {loaded.name}")
     executions: list[Execution] = []
     if execute > 0:
-        tick = progress("execute", execute) if progress else None
-        executions = execute_plan(
+        with _bar("execute", execute, progress) as tick:
+            executions = execute_plan(
             plan.theta,
             setup.pushes,
             setup.push_config,
             loaded.obstacles(),
-            setup.initial_mean,
-            loaded.position_std,
-            loaded.yaw_std,
-            setup.contains,
-            execute,
-            seed=seed + 1,
-            progress=tick,
-            replan=setup.replanner(config) if replan else None,
-            backend=backend,
-            workers=workers,
-            address=address,
-        )
+                setup.initial_mean,
+                loaded.position_std,
+                loaded.yaw_std,
+                setup.contains,
+                execute,
+                seed=seed + 1,
+                progress=tick,
+                replan=setup.replanner(config) if replan else None,
+                backend=backend,
+                workers=workers,
+                address=address,
+            )
     report: dict[str, Any] = {
         "scene": loaded.name,
         "scene_file": None if loaded.source is None else str(loaded.source),
@@ -314,4 +330,24 @@ def solve(
         report["executed_success_rate"] = float(np.mean([e.success for e in executions]))
         report["executed_settled_rate"] = float(np.mean([e.settled for e in executions]))
     report["wall_time_s"] = time.perf_counter() - start
-    return SolveResult(report, loaded, setup.geometry, goal, plan, executions, setup.pushes)
+    return SolveResult(
+        report,
+        scene=loaded,
+        geometry=setup.geometry,
+        goal=goal,
+        plan=plan,
+        executions=executions,
+        pushes=setup.pushes,
+    )
+
+
+@contextmanager
+def _bar(label: str, total: int, enabled: bool) -> Iterator[Callable[[], None] | None]:
+    """A tqdm bar on stderr ticked by the callback yielded (``None`` when disabled)."""
+    if not enabled:
+        yield None
+        return
+    from tqdm.auto import tqdm
+
+    with tqdm(total=total, desc=label, leave=False) as bar:
+        yield lambda: bar.update()

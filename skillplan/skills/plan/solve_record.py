@@ -171,7 +171,7 @@ def plot_solve(result: SolveResult, path: str | Path) -> Path:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
     fig.subplots_adjust(bottom=0.2, top=0.83)
-    rep = result.report
+    rep = result
     fig.suptitle(
         f"{rep['scene']}: {rep['num_steps']} push(es), predicted success "
         f"{rep['predicted_success']:.2f}"

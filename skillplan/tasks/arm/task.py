@@ -48,6 +48,7 @@ from tqdm import tqdm
 from skillplan.backend import check_backend, fan_out
 from skillplan.devices import check_recording, on_device, seeded_generator
 from skillplan.distributions import PoseMixture
+from skillplan.report import Report
 from skillplan.tasks.arm.chain import BatchLastFK
 from skillplan.tasks.arm.config import SEEDINGS as SEEDINGS
 from skillplan.tasks.arm.config import START_CONFIG as START_CONFIG
@@ -92,7 +93,7 @@ def run(
     workers: int | None = None,
     address: str | None = None,
     device: str | torch.device = "cpu",
-) -> dict[str, Any]:
+) -> Report:
     """Reachability study + planning over ``object_poses x trials`` (see the module doc).
 
     The study runs here; the ``object_poses x trials`` plans are independent units
@@ -114,7 +115,7 @@ def run(
     check_recording(device, rerun)
     with on_device(device) as dev:
         report = _run(config or Config(), seed, rerun, progress, backend, workers, address)
-    return {**report, "device": str(dev)}
+    return Report({**report, "device": str(dev)})
 
 
 def _run(

@@ -32,6 +32,7 @@ from skillplan.devices import check_recording, on_device
 from skillplan.distributions import Dirac
 from skillplan.fitting import fit_gaussian
 from skillplan.losses import kl_divergence
+from skillplan.report import Report
 from skillplan.solvers import CEM
 from skillplan.tasks.ball.config import (
     OBJECTIVES,
@@ -107,7 +108,7 @@ def run(
     progress: bool = False,
     figure: str | Path | None = None,
     device: str | torch.device = "cpu",
-) -> dict[str, Any]:
+) -> Report:
     """Plan and evaluate the ball task (Sec. 8.2); optionally record Rerun / a PNG.
 
     Args:
@@ -128,7 +129,7 @@ def run(
     with on_device(device) as dev:
         outcome = plan_and_evaluate(config, seed=seed, progress=progress)
         wall = time.perf_counter() - start
-        report = {**summarize(outcome, config, seed, wall), "device": str(dev)}
+        report = Report({**summarize(outcome, config, seed, wall), "device": str(dev)})
     if rerun is not None or figure is not None:
         from skillplan.tasks.ball import viz as ball_viz
 

@@ -41,6 +41,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from skillplan.propagation import BeliefTrajectory
+from skillplan.report import Report
 from skillplan.solvers import GradientSolver, Plan
 from skillplan.tasks.dubins.config import Config
 from skillplan.tasks.dubins.goals import assess
@@ -181,7 +182,7 @@ def run(
     rerun: str | os.PathLike[str] | None = None,
     progress: bool = False,
     figure: str | os.PathLike[str] | None = None,
-) -> dict[str, Any]:
+) -> Report:
     """Plan the Dubins task and report (keys of DESIGN.md plus diagnostics).
 
     Args:
@@ -207,19 +208,21 @@ def run(
     cov = traj.covariances[-1, :2, :2].numpy()
     cov = 0.5 * (cov + cov.T)
     min_clear = clearance(traj, config.world)
-    report: dict[str, Any] = {
-        "task": "dubins",
-        "goal": config.goal,
-        "projection": config.projection,
-        "loss": config.loss,
-        "beta": config.beta,
-        "feasible": bool(min_clear >= 0),
-        "min_clearance": min_clear,
-        "in_bounds": bool(config.world.inside(traj.means[:, :2].numpy()).all()),
-        "terminal_mean": mean.tolist(),
-        "terminal_cov": cov.tolist(),
-        "terminal_heading": float(traj.means[-1, 2]),
-    }
+    report = Report(
+        {
+            "task": "dubins",
+            "goal": config.goal,
+            "projection": config.projection,
+            "loss": config.loss,
+            "beta": config.beta,
+            "feasible": bool(min_clear >= 0),
+            "min_clearance": min_clear,
+            "in_bounds": bool(config.world.inside(traj.means[:, :2].numpy()).all()),
+            "terminal_mean": mean.tolist(),
+            "terminal_cov": cov.tolist(),
+            "terminal_heading": float(traj.means[-1, 2]),
+        }
+    )
     report.update(assess(config.goal, str(config.projection), setup.goal, mean, cov))
     report.update(
         {

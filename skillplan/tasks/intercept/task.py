@@ -82,6 +82,7 @@ from tqdm import tqdm
 
 from skillplan.backend import check_backend, fan_out
 from skillplan.devices import check_recording, on_device
+from skillplan.report import Report
 from skillplan.tasks.intercept.config import Config, obstacle_violation
 from skillplan.tasks.intercept.loop import Episode, simulate
 from skillplan.timing import interleaved
@@ -143,7 +144,7 @@ def run(
     progress: bool = False,
     figure: str | Path | None = None,
     device: str | torch.device = "cpu",
-) -> dict[str, Any]:
+) -> Report:
     """Simulate the intercept (Sec. 8.3) and report; optionally record Rerun / a PNG.
 
     Args:
@@ -164,7 +165,7 @@ def run(
     check_recording(device, rerun, figure)
     with on_device(device) as dev:
         episode = simulate(config, seed=seed, progress=progress)
-        report = {**summarize(episode, seed), "device": str(dev)}
+        report = Report({**summarize(episode, seed), "device": str(dev)})
     if rerun is not None or figure is not None:
         from skillplan.tasks.intercept import viz as intercept_viz
 
@@ -239,7 +240,7 @@ def study(
     workers: int | None = None,
     address: str | None = None,
     device: str | torch.device = "cpu",
-) -> dict[str, Any]:
+) -> Report:
     """Run the closed loop once per seed; count intercepts (the issue's 9-of-10 check).
 
     ``rerun`` and ``figure`` record the first seed (run in this process). The
@@ -264,23 +265,27 @@ def study(
     )
     bar.close()
     hits = [r for r in reports if r["intercepted"]]
-    return {
-        "seeds": seeds,
-        "intercepted_count": len(hits),
-        "intercept_rate": len(hits) / len(seeds),
-        "intercept_step_median": float(np.median([r["intercept_step"] for r in hits]))
-        if hits
-        else None,
-        "intercept_step_max": max(r["intercept_step"] for r in hits) if hits else None,
-        "tracking_within_capture_fraction_mean": (
-            float(np.mean([r["tracking_within_capture_fraction"] for r in hits])) if hits else None
-        ),
-        "tracking_mean_distance_mean": (
-            float(np.mean([r["tracking_mean_distance"] for r in hits])) if hits else None
-        ),
-        "collision_free_count": sum(r["collision_free"] for r in reports),
-        "wall_time_s": sum(r["wall_time_s"] for r in reports),
-        "runs": reports,
-        "seed": seeds[0],
-        "config": dataclasses.asdict(config),
-    }
+    return Report(
+        {
+            "seeds": seeds,
+            "intercepted_count": len(hits),
+            "intercept_rate": len(hits) / len(seeds),
+            "intercept_step_median": float(np.median([r["intercept_step"] for r in hits]))
+            if hits
+            else None,
+            "intercept_step_max": max(r["intercept_step"] for r in hits) if hits else None,
+            "tracking_within_capture_fraction_mean": (
+                float(np.mean([r["tracking_within_capture_fraction"] for r in hits]))
+                if hits
+                else None
+            ),
+            "tracking_mean_distance_mean": (
+                float(np.mean([r["tracking_mean_distance"] for r in hits])) if hits else None
+            ),
+            "collision_free_count": sum(r["collision_free"] for r in reports),
+            "wall_time_s": sum(r["wall_time_s"] for r in reports),
+            "runs": reports,
+            "seed": seeds[0],
+            "config": dataclasses.asdict(config),
+        }
+    )
