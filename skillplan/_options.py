@@ -2,11 +2,15 @@
 
 Goal losses and projections (:mod:`skillplan.losses`), the scoring of a particle
 belief's terminal (:mod:`skillplan.planning`) and the NLP backends and derivatives
-of :class:`~skillplan.solvers.GradientSolver`. Nothing here imports torch, so task
-and planner settings are checked before the command line loads it.
+of :class:`~skillplan.solvers.GradientSolver`; :func:`default_of`, through which the
+command line takes its option defaults from the config classes. Nothing here imports
+torch, so task and planner settings are checked before the command line loads it.
 """
 
 from __future__ import annotations
+
+import dataclasses
+from typing import Any
 
 from skillplan._checks import check_choice
 
@@ -17,6 +21,7 @@ __all__ = [
     "PROJECTIONS",
     "TERMINALS",
     "check_particle_scoring",
+    "default_of",
 ]
 
 PROJECTIONS = ("I", "M")
@@ -38,3 +43,13 @@ def check_particle_scoring(terminal: str, loss: str, projection: str) -> None:
             f"have no density for loss={loss!r}, projection={projection!r}); "
             "use terminal='fit'"
         )
+
+
+def default_of(config: type, name: str) -> Any:
+    """The default of field ``name`` of the dataclass ``config`` (a CLI option's default)."""
+    field = {f.name: f for f in dataclasses.fields(config)}[name]
+    if field.default is not dataclasses.MISSING:
+        return field.default
+    if field.default_factory is not dataclasses.MISSING:
+        return field.default_factory()
+    raise ValueError(f"{config.__name__}.{name} has no default")

@@ -223,4 +223,4 @@ def test_one_spelling_for_vectors_and_for_the_fast_settings():
 def test_plan_arm_has_reduced_and_no_progress():
     report, err = _report("plan", "arm", "--reduced", "--no-progress")
     assert report["config"]["object_poses"] == 2 and report["config"]["trials"] == 1
-    assert report["config"]["samples"] == 20 and err == ""
+    assert report["config"]["goal_samples"] == 20 and err == ""

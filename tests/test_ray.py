@@ -197,7 +197,7 @@ def test_studies_on_ray_give_the_local_results(cluster: int):
         without_timings(local)
     )
     tiny = arm.Config.reduced()
-    tiny = arm.Config(object_poses=2, trials=2, samples=20, planner=tiny.planner, ik=tiny.ik)
+    tiny = arm.Config(object_poses=2, trials=2, goal_samples=20, planner=tiny.planner, ik=tiny.ik)
     local = arm.run(tiny, seed=3)
     assert len(local["poses"]) == 2
     assert without_timings(arm.run(tiny, seed=3, backend="ray")) == without_timings(local)

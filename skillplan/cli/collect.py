@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan._options import default_of
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
@@ -21,6 +22,8 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.skills.data.collect_spec import CollectSpec
+from skillplan.skills.sim.push_sampling import PushSampling
 
 
 @app.command("collect")
@@ -42,12 +45,16 @@ def collect(
             help="ee: kinematic end effector; kuka: the KUKA iiwa driven by IK.", metavar="ee|kuka"
         ),
     ] = "ee",
-    noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = 5,
-    shard_size: Annotated[int, typer.Option(help="Pushes per shard.")] = 200,
+    noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = default_of(
+        CollectSpec, "noops"
+    ),
+    shard_size: Annotated[int, typer.Option(help="Pushes per shard.")] = default_of(
+        CollectSpec, "shard_size"
+    ),
     focus: Annotated[
         float,
         typer.Option(help="Fraction of pushes aimed at the middle of a face (0 to 1)."),
-    ] = 0.0,
+    ] = default_of(PushSampling, "focus"),
     object_file: Annotated[
         str,
         typer.Option(

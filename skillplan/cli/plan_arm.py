@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan._options import default_of
 from skillplan.backend import check_backend
 from skillplan.cli import summaries
 from skillplan.cli.common import (
@@ -27,17 +28,21 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.tasks.arm.config import ArmPlannerConfig, IKConfig
+from skillplan.tasks.arm.config import Config as ArmConfig
 
 
 @plan_app.command("arm")
 def arm(
     object_poses: Annotated[
         int, typer.Option(help="Random object poses on the table (paper: 100).")
-    ] = 100,
-    trials: Annotated[int, typer.Option(help="Planner seeds per object pose (paper: 10).")] = 10,
-    samples: Annotated[
+    ] = default_of(ArmConfig, "object_poses"),
+    trials: Annotated[
+        int, typer.Option(help="Planner seeds per object pose (paper: 10).")
+    ] = default_of(ArmConfig, "trials"),
+    goal_samples: Annotated[
         int, typer.Option(help="Goal samples per pose and per component for IK (paper: 100).")
-    ] = 100,
+    ] = default_of(ArmConfig, "goal_samples"),
     object_pose: Annotated[
         str | None,
         typer.Option(
@@ -45,23 +50,35 @@ def arm(
             metavar="X,Y,Z,QX,QY,QZ,QW",
         ),
     ] = None,
-    iterations: Annotated[int, typer.Option(help="MPPI iterations I.")] = 30,
-    num_samples: Annotated[int, typer.Option(help="MPPI samples N per iteration.")] = 500,
-    horizon: Annotated[int, typer.Option(help="Planning horizon H.")] = 10,
-    init_variance: Annotated[float, typer.Option(help="MPPI initial variance.")] = 0.002,
-    final_variance: Annotated[float, typer.Option(help="MPPI final variance.")] = 0.0001,
+    iterations: Annotated[int, typer.Option(help="MPPI iterations I.")] = default_of(
+        ArmPlannerConfig, "iterations"
+    ),
+    num_samples: Annotated[int, typer.Option(help="MPPI samples N per iteration.")] = default_of(
+        ArmPlannerConfig, "num_samples"
+    ),
+    horizon: Annotated[int, typer.Option(help="Planning horizon H.")] = default_of(
+        ArmPlannerConfig, "horizon"
+    ),
+    init_variance: Annotated[float, typer.Option(help="MPPI initial variance.")] = default_of(
+        ArmPlannerConfig, "init_variance"
+    ),
+    final_variance: Annotated[float, typer.Option(help="MPPI final variance.")] = default_of(
+        ArmPlannerConfig, "final_variance"
+    ),
     seeding: Annotated[
         str,
         typer.Option(
             help="MPPI starts: IK seeds of the 'reachable' components' modes, of all 'modes', "
             "or 'none' (the paper's zero start)."
         ),
-    ] = "reachable",
-    ik_restarts: Annotated[int, typer.Option(help="IK attempts per goal sample.")] = 10,
+    ] = default_of(ArmPlannerConfig, "seeding"),
+    ik_restarts: Annotated[int, typer.Option(help="IK attempts per goal sample.")] = default_of(
+        IKConfig, "restarts"
+    ),
     reduced: Annotated[
         bool,
         reduced_option(
-            "2 object poses x 1 trial, 20 samples, 8 MPPI iterations of 64 samples, 3 IK "
+            "2 object poses x 1 trial, 20 goal samples, 8 MPPI iterations of 64 samples, 3 IK "
             "restarts (overrides those options)"
         ),
     ] = False,
@@ -83,13 +100,13 @@ def arm(
         skillplan plan arm --reduced --no-progress
         skillplan plan arm --object-poses 1 --object-pose 0.6,0,0.019,0,0.7071068,0,0.7071068
     """
-    from skillplan.tasks.arm.config import Config, IKSettings, PlannerSettings
+    from skillplan.tasks.arm.config import ArmPlannerConfig, Config, IKConfig
 
     check_outputs({"--json": json_path, "--rerun": rerun})
     check_device_name(device)
     check_backend(backend, address, workers, device)
-    planner = replace(  # Config's defaults: PlannerSettings() and IKSettings()
-        PlannerSettings(),
+    planner = replace(  # Config's defaults: ArmPlannerConfig() and IKConfig()
+        ArmPlannerConfig(),
         iterations=iterations,
         num_samples=num_samples,
         horizon=horizon,
@@ -100,10 +117,10 @@ def arm(
     config = Config(  # the plain values first, then the robot and the goal (torch)
         object_poses=object_poses,
         trials=trials,
-        samples=samples,
+        goal_samples=goal_samples,
         object_pose=parse_numbers("--object-pose", object_pose, 7),
         planner=planner,
-        ik=replace(IKSettings(), restarts=ik_restarts),
+        ik=replace(IKConfig(), restarts=ik_restarts),
     )
     if reduced:
         pose = config.object_pose

@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
+from skillplan._options import default_of
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
@@ -24,6 +25,7 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.tasks.ball.config import Config as BallConfig
 
 
 @plan_app.command("ball")
@@ -34,25 +36,33 @@ def ball(
             help="kl, ce (I-projection), logpdf or deterministic (point planners).",
             metavar="kl|ce|logpdf|deterministic",
         ),
-    ] = "kl",
+    ] = default_of(BallConfig, "objective"),
     rollouts: Annotated[
         int, typer.Option(help="Stochastic rollouts for the evaluation (split over point plans).")
-    ] = 500,
+    ] = default_of(BallConfig, "rollouts"),
     goal_samples: Annotated[
         int, typer.Option(help="Goal samples (one plan each) for logpdf / deterministic.")
-    ] = 50,
-    horizon: Annotated[int, typer.Option(help="Passive steps after the launch.")] = 100,
+    ] = default_of(BallConfig, "goal_samples"),
+    horizon: Annotated[int, typer.Option(help="Passive steps after the launch.")] = default_of(
+        BallConfig, "horizon"
+    ),
     goal_center: GoalCenterOption = None,
     goal_cov: GoalCovOption = None,
-    cem_iterations: Annotated[int, typer.Option(help="CEM iterations I.")] = 50,
-    cem_samples: Annotated[int, typer.Option(help="CEM samples per iteration N.")] = 500,
-    cem_elites: Annotated[int, typer.Option(help="CEM elites K.")] = 20,
+    cem_iterations: Annotated[int, typer.Option(help="CEM iterations I.")] = default_of(
+        BallConfig, "cem_iterations"
+    ),
+    cem_samples: Annotated[int, typer.Option(help="CEM samples per iteration N.")] = default_of(
+        BallConfig, "cem_samples"
+    ),
+    cem_elites: Annotated[int, typer.Option(help="CEM elites K.")] = default_of(
+        BallConfig, "cem_elites"
+    ),
     cem_init_variance: Annotated[
         float, typer.Option(help="Initial CEM sampling variance sigma_0^2.")
-    ] = 0.8,
+    ] = default_of(BallConfig, "cem_init_variance"),
     velocity_frame: Annotated[
         str, typer.Option(help="Launch-velocity coordinates CEM searches: aim or world.")
-    ] = "aim",
+    ] = default_of(BallConfig, "velocity_frame"),
     reduced: Annotated[
         bool, reduced_option("Fast test settings (overrides the CEM / sample options)")
     ] = False,

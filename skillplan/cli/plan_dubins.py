@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 import typer
 
+from skillplan._options import default_of
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     DeviceOption,
@@ -25,6 +26,7 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.tasks.dubins.config import Config as DubinsConfig
 
 
 @plan_app.command("dubins")
@@ -35,7 +37,7 @@ def dubins(
             help="Goal family: uniform, dirac, gaussian, truncated, classifier, gmm.",
             metavar="uniform|dirac|gaussian|truncated|classifier|gmm",
         ),
-    ] = "uniform",
+    ] = default_of(DubinsConfig, "goal"),
     projection: Annotated[
         str | None,
         typer.Option(
@@ -43,7 +45,9 @@ def dubins(
             metavar="I|M",
         ),
     ] = None,
-    beta: Annotated[float, typer.Option(help="Unscented sigma-point spread (paper: 2).")] = 2.0,
+    beta: Annotated[
+        float, typer.Option(help="Unscented sigma-point spread (paper: 2).")
+    ] = default_of(DubinsConfig, "beta"),
     iterations: Annotated[
         int | None, typer.Option(help="NLP iterations (default: 200, the paper's; 60 reduced).")
     ] = None,
@@ -53,16 +57,16 @@ def dubins(
             help="NLP backend: SLSQP or trust-constr (SciPy), snopt or ipopt (Drake, "
             "multiple shooting; pip install 'skillplan[drake]')."
         ),
-    ] = "SLSQP",
+    ] = default_of(DubinsConfig, "backend"),
     init_route: Annotated[
         str,
         typer.Option(
             help="Seed route: auto (multi-start, keep the cheapest feasible plan), gap or above."
         ),
-    ] = "auto",
+    ] = default_of(DubinsConfig, "init_route"),
     init_mode: Annotated[
         int, typer.Option(help="GMM mode (0 or 1) the seed drives to (I-projection picks it).")
-    ] = 0,
+    ] = default_of(DubinsConfig, "init_mode"),
     start: Annotated[
         str | None,
         typer.Option(help="Start mean 'x,y,phi' (default: the map's).", metavar="X,Y,PHI"),

@@ -6,6 +6,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan._options import default_of
 from skillplan.backend import check_backend
 from skillplan.cli import summaries
 from skillplan.cli.common import (
@@ -25,31 +26,44 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.tasks.intercept.config import Config as InterceptConfig
 
 
 @plan_app.command("intercept")
 def intercept(
-    steps: Annotated[int, typer.Option(help="MPC steps (the paper's I).")] = 70,
-    samples: Annotated[int, typer.Option(help="MPPI samples per update (N).")] = 100,
-    iterations: Annotated[int, typer.Option(help="MPPI updates per MPC step.")] = 3,
+    steps: Annotated[int, typer.Option(help="MPC steps (the paper's I).")] = default_of(
+        InterceptConfig, "steps"
+    ),
+    num_samples: Annotated[int, typer.Option(help="MPPI samples per update (N).")] = default_of(
+        InterceptConfig, "num_samples"
+    ),
+    iterations_per_step: Annotated[
+        int, typer.Option(help="MPPI updates per MPC step.")
+    ] = default_of(InterceptConfig, "iterations_per_step"),
     init_variance: Annotated[
         float, typer.Option(help="Initial MPPI sampling variance sigma_0^2.")
-    ] = 0.02,
+    ] = default_of(InterceptConfig, "init_variance"),
     final_variance: Annotated[
         float, typer.Option(help="Final MPPI sampling variance sigma_N^2.")
-    ] = 0.002,
+    ] = default_of(InterceptConfig, "final_variance"),
     anneal: Annotated[
         str, typer.Option(help="Variance schedule over the whole loop, or within each step.")
-    ] = "loop",
-    temperature: Annotated[float, typer.Option(help="MPPI temperature lambda.")] = 1.0,
-    horizon_max: Annotated[int, typer.Option(help="Longest planning horizon H_max.")] = 25,
-    horizon_min: Annotated[int, typer.Option(help="Shortest planning horizon H_min.")] = 3,
+    ] = default_of(InterceptConfig, "anneal"),
+    temperature: Annotated[float, typer.Option(help="MPPI temperature lambda.")] = default_of(
+        InterceptConfig, "temperature"
+    ),
+    horizon_max: Annotated[int, typer.Option(help="Longest planning horizon H_max.")] = default_of(
+        InterceptConfig, "horizon_max"
+    ),
+    horizon_min: Annotated[int, typer.Option(help="Shortest planning horizon H_min.")] = default_of(
+        InterceptConfig, "horizon_min"
+    ),
     kl_far: Annotated[
         float, typer.Option(help="KL divergence at which the horizon reaches H_max.")
-    ] = 300.0,
+    ] = default_of(InterceptConfig, "kl_far"),
     goal_space: Annotated[
         str, typer.Option(help="Goal over the target's position (paper) or position+velocity.")
-    ] = "position",
+    ] = default_of(InterceptConfig, "goal_space"),
     seeds: Annotated[
         int, typer.Option(help="Run seeds SEED .. SEED+N-1 and report intercept counts.")
     ] = 1,
@@ -83,7 +97,7 @@ def intercept(
 
       skillplan plan intercept --seeds 10 --backend ray --workers 2
 
-      skillplan plan intercept --iterations 1 --steps 70 --samples 100
+      skillplan plan intercept --iterations-per-step 1 --steps 70 --num-samples 100
 
       skillplan plan intercept --reduced --no-progress
     """
@@ -98,8 +112,8 @@ def intercept(
     else:
         config = Config(
             steps=steps,
-            num_samples=samples,
-            iterations_per_step=iterations,
+            num_samples=num_samples,
+            iterations_per_step=iterations_per_step,
             init_variance=init_variance,
             final_variance=final_variance,
             anneal=anneal,

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan._options import default_of
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
@@ -25,6 +26,7 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.skills.plan.config import PlannerConfig
 
 
 @app.command("solve")
@@ -38,26 +40,36 @@ def solve(
             help="Push model checkpoint (default: the shipped model for the scene's object)."
         ),
     ] = None,
-    max_steps: Annotated[int, typer.Option(help="Longest plan tried (pushes).")] = 2,
+    max_steps: Annotated[int, typer.Option(help="Longest plan tried (pushes).")] = default_of(
+        PlannerConfig, "max_steps"
+    ),
     execute: Annotated[
         int, typer.Option(help="Run the plan this many times in PyBullet (0: plan only).")
     ] = 0,
-    particles: Annotated[int, typer.Option(help="Belief particles per candidate.")] = 64,
-    samples: Annotated[int, typer.Option(help="CEM candidates per iteration (N).")] = 256,
-    elites: Annotated[int, typer.Option(help="CEM elites (K).")] = 24,
-    iterations: Annotated[int, typer.Option(help="CEM iterations per plan length (I).")] = 10,
+    particles: Annotated[int, typer.Option(help="Belief particles per candidate.")] = default_of(
+        PlannerConfig, "particles"
+    ),
+    samples: Annotated[int, typer.Option(help="CEM candidates per iteration (N).")] = default_of(
+        PlannerConfig, "samples"
+    ),
+    elites: Annotated[int, typer.Option(help="CEM elites (K).")] = default_of(
+        PlannerConfig, "elites"
+    ),
+    iterations: Annotated[
+        int, typer.Option(help="CEM iterations per plan length (I).")
+    ] = default_of(PlannerConfig, "iterations"),
     accept: Annotated[
         float, typer.Option(help="Predicted success at which a shorter plan is kept.")
-    ] = 0.9,
+    ] = default_of(PlannerConfig, "accept"),
     reduced: Annotated[
         bool, reduced_option("Tiny search settings for tests and smoke runs")
     ] = False,
     loss: Annotated[
         str, typer.Option(help="Goal loss: ce (cross-entropy) or kl.", metavar="ce|kl")
-    ] = "ce",
+    ] = default_of(PlannerConfig, "loss"),
     projection: Annotated[
         str, typer.Option(help="I (E_belief[-log goal]) or M (E_goal[-log belief]).", metavar="I|M")
-    ] = "I",
+    ] = default_of(PlannerConfig, "projection"),
     terminal: Annotated[
         str,
         typer.Option(
@@ -65,7 +77,7 @@ def solve(
             "(fit; needed for kl and M).",
             metavar="particles|fit",
         ),
-    ] = "particles",
+    ] = default_of(PlannerConfig, "terminal"),
     replan: Annotated[
         bool,
         typer.Option(

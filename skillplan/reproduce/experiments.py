@@ -152,13 +152,13 @@ def _intercept(quick: bool) -> list[Run]:
 
 
 def _arm(quick: bool) -> list[Run]:
-    from skillplan.tasks.arm.config import Config, IKSettings, PlannerSettings
+    from skillplan.tasks.arm.config import ArmPlannerConfig, Config, IKConfig
 
-    planner, ik = PlannerSettings(), IKSettings()  # Config's defaults
+    planner, ik = ArmPlannerConfig(), IKConfig()  # Config's defaults
     if quick:  # Config.reduced()'s planner and IK budgets, more poses and samples
         poses, trials, samples, iterations, num_samples, restarts = 10, 2, 50, 8, 64, 3
     else:
-        poses, trials, samples = Config.object_poses, Config.trials, Config.samples
+        poses, trials, samples = Config.object_poses, Config.trials, Config.goal_samples
         iterations, num_samples, restarts = planner.iterations, planner.num_samples, ik.restarts
 
     def execute(seed: int) -> Report:
@@ -167,13 +167,13 @@ def _arm(quick: bool) -> list[Run]:
         config = Config(  # built here: checking it loads the robot (torch)
             object_poses=poses,
             trials=trials,
-            samples=samples,
+            goal_samples=samples,
             planner=replace(planner, iterations=iterations, num_samples=num_samples),
             ik=replace(ik, restarts=restarts),
         )
         return arm.run(config, seed=seed)
 
-    options = {"object_poses": poses, "trials": trials, "samples": samples}
+    options = {"object_poses": poses, "trials": trials, "goal_samples": samples}
     options |= {"iterations": iterations, "num_samples": num_samples, "ik_restarts": restarts}
     return [Run("arm", "arm/study", ("plan", "arm", *_flags(options)), execute, arm_rows)]
 

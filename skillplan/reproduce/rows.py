@@ -213,7 +213,7 @@ def intercept_rows(r: Report) -> list[Row]:
 def arm_rows(r: Report) -> list[Row]:
     """The reachability study and the planner's success against the paper's Sec. 8.4."""
     p, c = r["paper"], r["config"]
-    s, poses, trials = c["samples"], c["object_poses"], c["trials"]
+    s, poses, trials = c["goal_samples"], c["object_poses"], c["trials"]
     keys = ("unreachable_samples", "unreachable_components", "reached_reachable_component_pct")
     m, sd = ([r[f"{k}_{stat}"] for k in keys] for stat in ("mean", "std"))
     values = [_values(r, f"{k}_mean", f"{k}_std") for k in keys]
@@ -226,7 +226,7 @@ def arm_rows(r: Report) -> list[Row]:
             f"{p['unreachable_samples_mean']:.2f} ± {p['unreachable_samples_std']:.2f} (of 100)",
             source,
             f"{100 * m[0] / s:.1f} ± {100 * sd[0] / s:.1f} (of {s}, {poses} poses)",
-            {**values[0], "config.samples": s, "config.object_poses": poses},
+            {**values[0], "config.goal_samples": s, "config.object_poses": poses},
         ),
         Row(
             "arm",

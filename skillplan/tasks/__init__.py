@@ -6,8 +6,8 @@ Every task module follows one contract, which ``tests/tasks/check.py`` checks:
   (appendix D tables); ``Config.reduced()`` gives a fast setting for tests.
 - ``run(config, *, seed=0, rerun=None, progress=False) -> Report``: plans (and
   evaluates) the task, returns a :class:`~skillplan.report.Report` (a JSON-serialisable
-  ``dict``) with the keys of ``DESIGN.md`` plus ``seed`` and ``config``; ``rerun`` is an ``.rrd`` path.
-  Same seed, same report (wall times aside). Bad input raises ``ValueError``.
+  ``dict``) with the keys of ``DESIGN.md`` plus ``seed`` and ``config``; ``rerun`` is an
+  ``.rrd`` path. Same seed, same report (wall times aside). Bad input raises ``ValueError``.
 - ``benchmark(quick=False) -> dict``: timings for ``skillplan bench plan``.
 """
 

@@ -23,7 +23,7 @@ from skillplan.skills.sim.sampling import (
     randomized_push,
     sample_push,
 )
-from skillplan.skills.sim.scene import PushScene, SceneConfig, SimSettings, push_profile
+from skillplan.skills.sim.scene import PushScene, SceneConfig, SimConfig, push_profile
 
 UPRIGHT = np.array([0.68, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
@@ -298,7 +298,7 @@ def test_bad_scene_input_raises():
     with pytest.raises(ValueError, match="unknown pusher"):
         SceneConfig(pusher="ur5")
     with pytest.raises(ValueError, match="time_step"):
-        SimSettings(time_step=0.1)
+        SimConfig(time_step=0.1)
     with pytest.raises(ValueError, match="depth"):
         BottleSpec(depth=0.1)
     with pytest.raises(ValueError, match="SceneConfig"):

@@ -219,7 +219,7 @@ def test_seeding_picks_the_allowed_modes(robot):
     allowed = torch.zeros(6, dtype=torch.bool)
     allowed[top] = True
     q0 = torch.tensor(arm.START_CONFIG, dtype=torch.float64)
-    small = arm.PlannerSettings(iterations=2, num_samples=16)
+    small = arm.ArmPlannerConfig(iterations=2, num_samples=16)
     plan, seeded = plan_reach(robot, goal, q0, table, small, seed=0, components=allowed)
     assert seeded == top
     final = robot.palm_pose(execute(robot, q0, plan.actions)[-1])
@@ -239,7 +239,7 @@ def test_object_poses_rest_on_the_table():
 def test_reduced_run_satisfies_the_task_contract():
     config = arm.Config.reduced()
     report = check_task(arm, config, REQUIRED)
-    assert 0 <= report["unreachable_samples_mean"] <= config.samples
+    assert 0 <= report["unreachable_samples_mean"] <= config.goal_samples
     assert 0 <= report["unreachable_components_mean"] <= 6
     assert 0 <= report["reached_reachable_component_pct_mean"] <= 100
     assert len(report["poses"]) == 2 and len(report["poses"][0]["trials"]) == 1
@@ -254,9 +254,9 @@ def test_rerun_recording_has_the_arm_links(tmp_path):
     config = arm.Config(
         object_poses=1,
         trials=1,
-        samples=10,
-        planner=arm.PlannerSettings(iterations=2, num_samples=16, seeding="none"),
-        ik=arm.IKSettings(restarts=1),
+        goal_samples=10,
+        planner=arm.ArmPlannerConfig(iterations=2, num_samples=16, seeding="none"),
+        ik=arm.IKConfig(restarts=1),
     )
     out = tmp_path / "arm.rrd"
     arm.run(config, rerun=str(out))
@@ -272,7 +272,7 @@ def test_rerun_recording_has_the_arm_links(tmp_path):
     [
         {"object_poses": 0},
         {"trials": -1},
-        {"samples": 0},
+        {"goal_samples": 0},
         {"object_pose": (2.0, 0.0, 0.019, 0.0, 0.0, 0.0, 1.0)},  # off the table
         {"object_pose": (0.6, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0)},  # floating above it
         {"object_pose": (0.6, 0.0, 0.0875, 0.0, 0.0, 0.0, 2.0)},  # non-unit quaternion
@@ -315,7 +315,8 @@ def test_cli_reduced_run_writes_json(tmp_path):
     from skillplan.cli.common import plan_app
 
     out = tmp_path / "arm.json"
-    args = ["arm", "--object-poses", "1", "--trials", "1", "--samples", "10", "--iterations", "2"]
+    args = ["arm", "--object-poses", "1", "--trials", "1", "--goal-samples", "10"]
+    args += ["--iterations", "2"]
     args += ["--num-samples", "16", "--ik-restarts", "1", "--seeding", "none", "--json", str(out)]
     result = CliRunner().invoke(plan_app, args)
     assert result.exit_code == 0, result.output

@@ -100,7 +100,7 @@ def test_fast_levenberg_marquardt_follows_the_plain_iteration():
 
 def test_fast_reach_problem_scores_as_the_plain_one():
     goal = _goal(7)
-    settings = arm.PlannerSettings()
+    settings = arm.ArmPlannerConfig()
     fast, plain = (
         reach_problem(ROBOT, goal, Q0, Table(), settings, fast=flag) for flag in (True, False)
     )
@@ -114,7 +114,7 @@ def test_fast_reach_problem_scores_as_the_plain_one():
 
 def test_fast_plan_is_the_plain_plan():
     goal = _goal(9)
-    settings = arm.PlannerSettings(iterations=6, num_samples=128)
+    settings = arm.ArmPlannerConfig(iterations=6, num_samples=128)
     (plan, k), (ref, k_ref) = (
         plan_reach(ROBOT, goal, Q0, Table(), settings, seed=3, fast=flag) for flag in (True, False)
     )

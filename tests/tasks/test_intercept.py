@@ -321,8 +321,8 @@ def test_cli_bad_input_exits_2_with_one_line() -> None:
     """Through ``skillplan.cli.main``: each bad input gives exit code 2 and one stderr line."""
     cases = [
         ["--steps", "0"],
-        ["--samples", "-5"],
-        ["--iterations", "0"],
+        ["--num-samples", "-5"],
+        ["--iterations-per-step", "0"],
         ["--horizon-min", "30"],
         ["--init-variance", "-1"],
         ["--seeds", "0"],
@@ -345,7 +345,7 @@ def _cli() -> typer.Typer:
 def test_cli_writes_report_figure_and_recording(tmp_path: Path) -> None:
     app = _cli()
     out, png, rrd = tmp_path / "i.json", tmp_path / "i.png", tmp_path / "i.rrd"
-    args = ["plan", "intercept", "--steps", "4", "--samples", "8", "--iterations", "1"]
+    args = ["plan", "intercept", "--steps", "4", "--num-samples", "8", "--iterations-per-step", "1"]
     args += ["--no-progress", "--json", str(out), "--figure", str(png), "--rerun", str(rrd)]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output

@@ -41,8 +41,10 @@ class PlannerConfig:
             predicted success is within this of the best is kept.
         refine_rounds: rounds of coordinate search after the sampling solver.
         restarts: further searches for the longest plan if it falls short of ``accept``.
-        init_std, min_std: the sampling solver's initial and smallest standard
-            deviation, as fractions of each push coordinate's range.
+        init_variance, min_variance: the sampling solver's initial and smallest
+            variance (``sigma_0^2``, as the solvers and App. D take it), as fractions of
+            each push coordinate's squared range (0.25: a standard deviation of half
+            the range).
         offset_weight, height_weight, face_weight, prepush_weight, path_weight,
             object_weight: the push cost weights (:class:`PushCosts`).
         loss, projection: the goal loss (``"ce"``/``"kl"``, ``"I"``/``"M"``).
@@ -63,8 +65,8 @@ class PlannerConfig:
     tolerance: float = 0.02
     refine_rounds: int = 4
     restarts: int = 2
-    init_std: float = 0.5
-    min_std: float = 0.01
+    init_variance: float = 0.25
+    min_variance: float = 1e-4
     offset_weight: float = 25.0
     height_weight: float = 4.0
     face_weight: float = 20.0
@@ -116,8 +118,8 @@ class PlannerConfig:
             raise ValueError(f"accept must lie in [0, 1], got {self.accept}")
         if not 0.0 <= self.tolerance <= 1.0:
             raise ValueError(f"tolerance must lie in [0, 1], got {self.tolerance}")
-        if not 0 < self.min_std <= self.init_std:
-            raise ValueError("need 0 < min_std <= init_std")
+        if not 0 < self.min_variance <= self.init_variance:
+            raise ValueError("need 0 < min_variance <= init_variance")
         check_particle_scoring(self.terminal, self.loss, self.projection)
         check_choice("solver", self.solver, SOLVERS)
         check_positive_int("fit_components", self.fit_components)

@@ -185,21 +185,16 @@ class SkillPlanner:
 
     def solver(self) -> Solver:
         """The sampling solver of the configuration (variances relative to the push ranges)."""
-        c, width = self.config, self.high - self.low
+        c = self.config
+        init, least = self.variances(c.init_variance), self.variances(c.min_variance)
         if c.solver == "mppi":
-            return MPPI(
-                c.samples,
-                c.iterations,
-                init_variance=(c.init_std * width).square(),
-                final_variance=(c.min_std * width).square(),
-            )
-        return CEM(
-            c.samples,
-            c.elites,
-            c.iterations,
-            init_variance=(c.init_std * width).square(),
-            min_variance=(c.min_std * width).square(),
-        )
+            return MPPI(c.samples, c.iterations, init_variance=init, final_variance=least)
+        return CEM(c.samples, c.elites, c.iterations, init_variance=init, min_variance=least)
+
+    def variances(self, fraction: float) -> Tensor:
+        """``fraction * range^2`` per push coordinate, ``[5]``, taken as ``(sqrt(fraction)
+        * range)^2``: the same numbers as the spreads given as standard deviations."""
+        return (math.sqrt(fraction) * (self.high - self.low)).square()
 
     def assess(self, theta: Tensor, problem: Problem, seed: int) -> SkillPlan:
         """Score ``theta [S, 5]`` on ``problem``'s particles with the draws of ``seed``."""

@@ -275,10 +275,10 @@ def solve(
     if execute > 0:
         with _bar("execute", execute, progress) as tick:
             executions = execute_plan(
-            plan.theta,
-            setup.pushes,
-            setup.push_config,
-            loaded.obstacles(),
+                plan.theta,
+                setup.pushes,
+                setup.push_config,
+                loaded.obstacles(),
                 setup.initial_mean,
                 loaded.position_std,
                 loaded.yaw_std,

@@ -1,5 +1,5 @@
 """What determines a push's outcome besides its seed: :class:`SceneConfig` (the pusher,
-the object, the push distribution, :class:`SimSettings`), recorded in every dataset.
+the object, the push distribution, :class:`SimConfig`), recorded in every dataset.
 
 Without the simulator, NumPy or trimesh at import (the PyBullet scene is
 :mod:`skillplan.skills.sim.scene`, which re-exports these), so that ``skillplan collect``
@@ -16,14 +16,14 @@ from skillplan.skills.objects.bottle import BottleSpec
 from skillplan.skills.objects.spec import ObjectSpec, load_object
 from skillplan.skills.sim.push_sampling import PushSampling
 
-__all__ = ["PUSHERS", "SceneConfig", "SimSettings"]
+__all__ = ["PUSHERS", "SceneConfig", "SimConfig"]
 
 
 PUSHERS = ("ee", "kuka")
 
 
 @dataclass(frozen=True)
-class SimSettings:
+class SimConfig:
     """Simulator settings (recorded in every dataset manifest).
 
     The defaults were chosen by measurement: with ``time_step = 1/120`` and 10
@@ -84,7 +84,7 @@ class SceneConfig:
     pusher: str = "ee"
     object: ObjectSpec = field(default_factory=lambda: load_object("bottle"))
     sampling: PushSampling = field(default_factory=PushSampling)
-    sim: SimSettings = field(default_factory=SimSettings)
+    sim: SimConfig = field(default_factory=SimConfig)
     pusher_radius: float = 0.01
     rolling_friction: float = 0.001
     spinning_friction: float = 0.003
@@ -133,7 +133,7 @@ class SceneConfig:
             return cls(
                 object=_recorded_object(data, obj),
                 sampling=PushSampling(**sampling),
-                sim=SimSettings(**data["sim"]),
+                sim=SimConfig(**data["sim"]),
                 **rest,
             )
         except (KeyError, TypeError, AttributeError) as err:

@@ -27,7 +27,7 @@ from skillplan.skills.objects.poses import quat_multiply
 from skillplan.skills.sim.bullet import pb
 
 if TYPE_CHECKING:
-    from skillplan.skills.sim.config import SimSettings
+    from skillplan.skills.sim.config import SimConfig
 
 __all__ = ["HOME", "KukaPusher", "fingertip_urdf"]
 
@@ -88,7 +88,7 @@ class KukaPusher:
     TIP = 7  # link index of the fingertip
     link = TIP  # the link whose friction is the pusher friction
 
-    def __init__(self, client: int, radius: float, sim: SimSettings, counter: int) -> None:
+    def __init__(self, client: int, radius: float, sim: SimConfig, counter: int) -> None:
         self._c = client
         self._dt = sim.time_step
         self._quat = np.array([0.0, 0.0, 0.0, 1.0])

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from skillplan.skills.sim.bullet import pb
 
 if TYPE_CHECKING:
-    from skillplan.skills.sim.config import SimSettings
+    from skillplan.skills.sim.config import SimConfig
 
 __all__ = ["Pusher", "SpherePusher", "push_profile"]
 
@@ -77,7 +77,7 @@ class SpherePusher:
     PARK = (0.0, 0.0, -5.0)
     link = -1
 
-    def __init__(self, client: int, radius: float, sim: SimSettings, counter: int) -> None:
+    def __init__(self, client: int, radius: float, sim: SimConfig, counter: int) -> None:
         self._c = client
         shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=radius, physicsClientId=client)
         self.body = pb.createMultiBody(

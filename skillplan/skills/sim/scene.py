@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from skillplan.skills.objects.geometry import ObjectGeometry, classify_poses
 from skillplan.skills.objects.poses import quat_to_matrix
 from skillplan.skills.sim.bullet import pb
-from skillplan.skills.sim.config import PUSHERS, SceneConfig, SimSettings
+from skillplan.skills.sim.config import PUSHERS, SceneConfig, SimConfig
 from skillplan.skills.sim.noop import SweptVolumeCheck
 from skillplan.skills.sim.pushers import Pusher, SpherePusher, push_profile
 from skillplan.skills.sim.sampling import PushSample
@@ -40,7 +40,7 @@ __all__ = [
     "PushResult",
     "PushScene",
     "SceneConfig",
-    "SimSettings",
+    "SimConfig",
     "push_profile",
 ]
 

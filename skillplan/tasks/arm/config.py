@@ -17,9 +17,9 @@ __all__ = [
     "SEEDINGS",
     "START_CONFIG",
     "SUGAR_BOX_DIMS",
+    "ArmPlannerConfig",
     "Config",
-    "IKSettings",
-    "PlannerSettings",
+    "IKConfig",
     "Table",
 ]
 
@@ -48,7 +48,7 @@ class Table:
 
 
 @dataclass(frozen=True)
-class PlannerSettings:
+class ArmPlannerConfig:
     """The belief, bounds and solver of the reach (paper App. D.4 for MPPI)."""
 
     horizon: int = 10
@@ -67,7 +67,7 @@ class PlannerSettings:
 
 
 @dataclass
-class IKSettings:
+class IKConfig:
     """IK protocol: attempts, LM iterations and the FK success tolerance."""
 
     restarts: int = 10
@@ -87,7 +87,7 @@ class Config:
     Attributes:
         object_poses: random object poses (paper: 100).
         trials: planner seeds per object pose (paper: 10).
-        samples: goal samples per pose and per component in the study (paper: 100).
+        goal_samples: goal samples per pose and per component in the study (paper: 100).
         object_pose: optional user pose ``(x, y, z, qx, qy, qz, qw)`` of the box
             instead of random poses (needs ``object_poses == 1``); it must rest
             on a face on the table, with a unit quaternion.
@@ -102,11 +102,11 @@ class Config:
 
     object_poses: int = 100
     trials: int = 10
-    samples: int = 100
+    goal_samples: int = 100
     object_pose: tuple[float, ...] | None = None
     start_config: tuple[float, ...] = START_CONFIG
-    planner: PlannerSettings = field(default_factory=PlannerSettings)
-    ik: IKSettings = field(default_factory=IKSettings)
+    planner: ArmPlannerConfig = field(default_factory=ArmPlannerConfig)
+    ik: IKConfig = field(default_factory=IKConfig)
     table: Table = field(default_factory=Table)
     dims: tuple[float, float, float] = SUGAR_BOX_DIMS
     pregrasp_distance: float = 0.08
@@ -115,7 +115,7 @@ class Config:
     reach_quantile: float = 0.99
 
     def __post_init__(self) -> None:
-        for name in ("object_poses", "trials", "samples"):
+        for name in ("object_poses", "trials", "goal_samples"):
             check_positive_int(name, getattr(self, name))
         for name in ("horizon", "iterations", "num_samples", "starts_kept", "seed_ik_restarts"):
             check_positive_int(f"planner.{name}", getattr(self.planner, name))
@@ -168,6 +168,8 @@ class Config:
 
     @classmethod
     def reduced(cls) -> Config:
-        """2 object poses x 1 trial, 20 samples, small MPPI and IK budgets (tests)."""
-        planner = PlannerSettings(iterations=8, num_samples=64)
-        return cls(object_poses=2, trials=1, samples=20, planner=planner, ik=IKSettings(restarts=3))
+        """2 object poses x 1 trial, 20 goal samples, small MPPI and IK budgets (tests)."""
+        planner = ArmPlannerConfig(iterations=8, num_samples=64)
+        return cls(
+            object_poses=2, trials=1, goal_samples=20, planner=planner, ik=IKConfig(restarts=3)
+        )

@@ -32,7 +32,7 @@ from skillplan.propagation import GaussianBelief, UnscentedTransform
 from skillplan.solvers import MPPI, Plan
 from skillplan.tasks.arm.chain import BatchLastFK
 from skillplan.tasks.arm.config import SEEDINGS as SEEDINGS
-from skillplan.tasks.arm.config import PlannerSettings, Table
+from skillplan.tasks.arm.config import ArmPlannerConfig, Table
 from skillplan.tasks.arm.density import PalmGoalDensity
 from skillplan.tasks.arm.dynamics import ArmDynamics, ClampedUnscented
 from skillplan.tasks.arm.ik import solve_ik
@@ -44,7 +44,7 @@ def reach_problem(
     goal: PoseMixture,
     q0: Tensor,
     table: Table,
-    settings: PlannerSettings,
+    settings: ArmPlannerConfig,
     fast: bool = True,
 ) -> Problem:
     """The reach as a :class:`Problem` (sigma-point cross-entropy to ``goal``).
@@ -83,7 +83,7 @@ def seed_sequences(
     robot: KukaIiwa,
     goal: PoseMixture,
     q0: Tensor,
-    settings: PlannerSettings,
+    settings: ArmPlannerConfig,
     components: Tensor,
     generator: torch.Generator,
     fast: bool = True,
@@ -112,7 +112,7 @@ def plan_reach(
     goal: PoseMixture,
     q0: Tensor,
     table: Table,
-    settings: PlannerSettings,
+    settings: ArmPlannerConfig,
     seed: int,
     components: Tensor | None = None,
     fast: bool = True,

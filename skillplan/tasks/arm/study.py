@@ -19,7 +19,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from skillplan.distributions import PoseMixture
-from skillplan.tasks.arm.config import IKSettings as IKSettings
+from skillplan.tasks.arm.config import IKConfig as IKConfig
 from skillplan.tasks.arm.config import Table
 from skillplan.tasks.arm.ik import solve_ik
 from skillplan.tasks.arm.kinematics import KukaIiwa
@@ -61,7 +61,7 @@ def reachable(
     robot: KukaIiwa,
     poses: Tensor,
     table: Table,
-    ik: IKSettings,
+    ik: IKConfig,
     generator: torch.Generator,
 ) -> Tensor:
     """Reachability of palm poses ``[N, 7]`` (IK success and palm above the table), ``[N]``."""
@@ -92,7 +92,7 @@ def reachability_study(
     table: Table,
     num_samples: int,
     generator: torch.Generator,
-    ik: IKSettings | None = None,
+    ik: IKConfig | None = None,
     chunk: int = 10,
     progress: bool = False,
 ) -> Reachability:
@@ -100,7 +100,7 @@ def reachability_study(
 
     Poses are processed ``chunk`` at a time (one batched IK per chunk).
     """
-    ik = ik or IKSettings()
+    ik = ik or IKConfig()
     num_poses = goals.batch_shape[0]
     k = goals.num_components
     mix = sample_mixture(goals, num_samples, generator)  # [P, S, 7]

@@ -53,9 +53,9 @@ from skillplan.tasks.arm.chain import BatchLastFK
 from skillplan.tasks.arm.config import SEEDINGS as SEEDINGS
 from skillplan.tasks.arm.config import START_CONFIG as START_CONFIG
 from skillplan.tasks.arm.config import SUGAR_BOX_DIMS as SUGAR_BOX_DIMS
+from skillplan.tasks.arm.config import ArmPlannerConfig as ArmPlannerConfig
 from skillplan.tasks.arm.config import Config as Config
-from skillplan.tasks.arm.config import IKSettings as IKSettings
-from skillplan.tasks.arm.config import PlannerSettings as PlannerSettings
+from skillplan.tasks.arm.config import IKConfig as IKConfig
 from skillplan.tasks.arm.config import Table as Table
 from skillplan.tasks.arm.goal import grasp_mixture, random_object_poses
 from skillplan.tasks.arm.kinematics import FK_BACKENDS, PALM_OFFSET, KukaIiwa
@@ -143,7 +143,7 @@ def _run(
     )
     goals = base.transformed(positions, quats)
     study = reachability_study(
-        robot, goals, table, config.samples, generator, config.ik, progress=progress
+        robot, goals, table, config.goal_samples, generator, config.ik, progress=progress
     )
     study_time = time.perf_counter() - start
     reachable = study.reachable_components  # [P, 6]
