@@ -12,6 +12,7 @@ from skillplan._options import default_of
 from skillplan.cli import collect, plan_arm, plan_ball, plan_dubins, plan_intercept, solve
 from skillplan.skills.data.collect_spec import CollectSpec
 from skillplan.skills.plan.config import PlannerConfig
+from skillplan.skills.sim.config import SceneConfig
 from skillplan.skills.sim.push_sampling import PushSampling
 from skillplan.tasks.arm.config import ArmPlannerConfig, IKConfig
 from skillplan.tasks.arm.config import Config as ArmConfig
@@ -30,6 +31,7 @@ CASES: list[tuple[Callable[..., None], type, dict[str, str], set[str]]] = [
     (solve.solve, PlannerConfig, {}, set()),
     (collect.collect, CollectSpec, {}, set()),
     (collect.collect, PushSampling, {}, set()),
+    (collect.collect, SceneConfig, {}, set()),
 ]
 
 

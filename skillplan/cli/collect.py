@@ -23,6 +23,7 @@ from skillplan.cli.common import (
     seed_everything,
 )
 from skillplan.skills.data.collect_spec import CollectSpec
+from skillplan.skills.sim.config import SceneConfig
 from skillplan.skills.sim.push_sampling import PushSampling
 
 
@@ -44,7 +45,7 @@ def collect(
         typer.Option(
             help="ee: kinematic end effector; kuka: the KUKA iiwa driven by IK.", metavar="ee|kuka"
         ),
-    ] = "ee",
+    ] = default_of(SceneConfig, "pusher"),
     noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = default_of(
         CollectSpec, "noops"
     ),
@@ -86,10 +87,8 @@ def collect(
 
       skillplan collect --out data/push-100k --pushes 100000 --backend ray --address auto
     """
-    from skillplan.skills.data.collect_spec import CollectSpec, check_collect_options
+    from skillplan.skills.data.collect_spec import check_collect_options
     from skillplan.skills.objects.spec import load_object
-    from skillplan.skills.sim.config import SceneConfig
-    from skillplan.skills.sim.push_sampling import PushSampling
 
     check_outputs({"--out": out, "--json": json_path, "--rerun": rerun}, directories=("--out",))
     obj = load_object(object_file)  # its name, file and TOML; the mesh is read below
@@ -126,7 +125,7 @@ def collect(
 def bench_collect(
     pushes: Annotated[int, typer.Option(help="Pushes per run.")] = 2000,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 2,
-    pusher: Annotated[str, typer.Option(help="ee or kuka.")] = "ee",
+    pusher: Annotated[str, typer.Option(help="ee or kuka.")] = default_of(SceneConfig, "pusher"),
     backend: Annotated[
         str,
         typer.Option(
@@ -151,8 +150,6 @@ def bench_collect(
     """
     from skillplan._checks import check_positive_int
     from skillplan.backend import check_backend
-    from skillplan.skills.data.collect_spec import CollectSpec
-    from skillplan.skills.sim.config import SceneConfig
 
     check_outputs({"--json": json_path})
     if reduced:

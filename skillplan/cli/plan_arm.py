@@ -100,7 +100,6 @@ def arm(
         skillplan plan arm --reduced --no-progress
         skillplan plan arm --object-poses 1 --object-pose 0.6,0,0.019,0,0.7071068,0,0.7071068
     """
-    from skillplan.tasks.arm.config import ArmPlannerConfig, Config, IKConfig
 
     check_outputs({"--json": json_path, "--rerun": rerun})
     check_device_name(device)
@@ -114,7 +113,7 @@ def arm(
         final_variance=final_variance,
         seeding=seeding,
     )
-    config = Config(  # the plain values first, then the robot and the goal (torch)
+    config = ArmConfig(  # the plain values first, then the robot and the goal (torch)
         object_poses=object_poses,
         trials=trials,
         goal_samples=goal_samples,
@@ -124,7 +123,7 @@ def arm(
     )
     if reduced:
         pose = config.object_pose
-        config = replace(Config.reduced(), object_pose=pose, object_poses=1 if pose else 2)
+        config = replace(ArmConfig.reduced(), object_pose=pose, object_poses=1 if pose else 2)
     from skillplan.devices import check_recording
     from skillplan.tasks import arm as task
 

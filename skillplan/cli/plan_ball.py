@@ -90,7 +90,6 @@ def ball(
 
       skillplan plan ball --goal-center 10,0.5 --goal-cov 0.04,0,0,0.01
     """
-    from skillplan.tasks.ball.config import Config
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
@@ -106,9 +105,9 @@ def ball(
     if cov is not None:
         settings["goal_covariance"] = (cov[:2], cov[2:])
     if reduced:
-        config = Config.reduced(**settings)
+        config = BallConfig.reduced(**settings)
     else:
-        config = Config(
+        config = BallConfig(
             **settings,
             goal_samples=goal_samples,
             horizon=horizon,

@@ -97,7 +97,6 @@ def dubins(
 
       skillplan plan dubins --goal uniform --backend snopt
     """
-    from skillplan.tasks.dubins.config import Config
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
@@ -115,7 +114,7 @@ def dubins(
     }
     if iterations is not None:
         settings["iterations"] = iterations
-    config = Config.reduced(**settings) if reduced else Config(**settings)
+    config = DubinsConfig.reduced(**settings) if reduced else DubinsConfig(**settings)
     if check_device(device).type != "cpu":
         raise ValueError(
             "the dubins task runs on the CPU (its NLP backends are SciPy's and Drake's)"

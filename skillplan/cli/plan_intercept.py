@@ -101,16 +101,15 @@ def intercept(
 
       skillplan plan intercept --reduced --no-progress
     """
-    from skillplan.tasks.intercept.config import Config
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
     check_device_name(device)
     if seeds < 1:
         raise ValueError(f"seeds must be a positive integer, got {seeds}")
     if reduced:
-        config = Config.reduced()
+        config = InterceptConfig.reduced()
     else:
-        config = Config(
+        config = InterceptConfig(
             steps=steps,
             num_samples=num_samples,
             iterations_per_step=iterations_per_step,

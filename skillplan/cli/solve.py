@@ -128,7 +128,6 @@ def solve(
     from skillplan._paths import scene_file
     from skillplan._schema import read_toml
     from skillplan.skills.model.card import checkpoint_file, read_card
-    from skillplan.skills.plan.config import PlannerConfig
     from skillplan.skills.plan.solve_options import check_solve_options
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
