@@ -197,15 +197,13 @@ def test_studies_on_ray_give_the_local_results(cluster: int):
         without_timings(local)
     )
     tiny = arm.Config.reduced()
-    tiny = arm.Config(object_poses=2, trials=2, samples=20, planner=tiny.planner, ik=tiny.ik)
+    tiny = arm.Config(object_poses=2, trials=2, goal_samples=20, planner=tiny.planner, ik=tiny.ik)
     local = arm.run(tiny, seed=3)
     assert len(local["poses"]) == 2
     assert without_timings(arm.run(tiny, seed=3, backend="ray")) == without_timings(local)
     planner = PlannerConfig.reduced(1)
-    local = solve("cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2).report
-    distributed = solve(
-        "cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2, backend="ray"
-    ).report
+    local = solve("cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2)
+    distributed = solve("cabinet-tall", DEFAULT_MODEL, planner, execute=7, seed=2, backend="ray")
     assert local["executions"] == 7 and without_timings(distributed) == without_timings(local)
 
 

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from skillplan._options import default_of
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
@@ -21,6 +22,9 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
+from skillplan.skills.data.collect_spec import CollectSpec
+from skillplan.skills.sim.config import SceneConfig
+from skillplan.skills.sim.push_sampling import PushSampling
 
 
 @app.command("collect")
@@ -41,13 +45,17 @@ def collect(
         typer.Option(
             help="ee: kinematic end effector; kuka: the KUKA iiwa driven by IK.", metavar="ee|kuka"
         ),
-    ] = "ee",
-    noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = 5,
-    shard_size: Annotated[int, typer.Option(help="Pushes per shard.")] = 200,
+    ] = default_of(SceneConfig, "pusher"),
+    noops: Annotated[int, typer.Option(help="No-op rows per push (App. E.4).")] = default_of(
+        CollectSpec, "noops"
+    ),
+    shard_size: Annotated[int, typer.Option(help="Pushes per shard.")] = default_of(
+        CollectSpec, "shard_size"
+    ),
     focus: Annotated[
         float,
         typer.Option(help="Fraction of pushes aimed at the middle of a face (0 to 1)."),
-    ] = 0.0,
+    ] = default_of(PushSampling, "focus"),
     object_file: Annotated[
         str,
         typer.Option(
@@ -79,10 +87,8 @@ def collect(
 
       skillplan collect --out data/push-100k --pushes 100000 --backend ray --address auto
     """
-    from skillplan.skills.data.collect_spec import CollectSpec, check_collect_options
+    from skillplan.skills.data.collect_spec import check_collect_options
     from skillplan.skills.objects.spec import load_object
-    from skillplan.skills.sim.config import SceneConfig
-    from skillplan.skills.sim.push_sampling import PushSampling
 
     check_outputs({"--out": out, "--json": json_path, "--rerun": rerun}, directories=("--out",))
     obj = load_object(object_file)  # its name, file and TOML; the mesh is read below
@@ -119,7 +125,7 @@ def collect(
 def bench_collect(
     pushes: Annotated[int, typer.Option(help="Pushes per run.")] = 2000,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 2,
-    pusher: Annotated[str, typer.Option(help="ee or kuka.")] = "ee",
+    pusher: Annotated[str, typer.Option(help="ee or kuka.")] = default_of(SceneConfig, "pusher"),
     backend: Annotated[
         str,
         typer.Option(
@@ -144,8 +150,6 @@ def bench_collect(
     """
     from skillplan._checks import check_positive_int
     from skillplan.backend import check_backend
-    from skillplan.skills.data.collect_spec import CollectSpec
-    from skillplan.skills.sim.config import SceneConfig
 
     check_outputs({"--json": json_path})
     if reduced:

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from skillplan._options import default_of
 from skillplan.cli import summaries
 from skillplan.cli.common import (
     AddressOption,
@@ -27,24 +26,7 @@ from skillplan.cli.common import (
     reduced_option,
     seed_everything,
 )
-
-
-@contextmanager
-def _bars(enabled: bool) -> Iterator[Callable[[str, int], Callable[[], None]]]:
-    from tqdm.auto import tqdm
-
-    bars: list[tqdm] = []
-
-    def make(label: str, total: int) -> Callable[[], None]:
-        bar = tqdm(total=total, desc=label, disable=not enabled, leave=False)
-        bars.append(bar)
-        return lambda: bar.update()
-
-    try:
-        yield make
-    finally:
-        for bar in bars:
-            bar.close()
+from skillplan.skills.plan.config import PlannerConfig
 
 
 @app.command("solve")
@@ -58,26 +40,36 @@ def solve(
             help="Push model checkpoint (default: the shipped model for the scene's object)."
         ),
     ] = None,
-    max_steps: Annotated[int, typer.Option(help="Longest plan tried (pushes).")] = 2,
+    max_steps: Annotated[int, typer.Option(help="Longest plan tried (pushes).")] = default_of(
+        PlannerConfig, "max_steps"
+    ),
     execute: Annotated[
         int, typer.Option(help="Run the plan this many times in PyBullet (0: plan only).")
     ] = 0,
-    particles: Annotated[int, typer.Option(help="Belief particles per candidate.")] = 64,
-    samples: Annotated[int, typer.Option(help="CEM candidates per iteration (N).")] = 256,
-    elites: Annotated[int, typer.Option(help="CEM elites (K).")] = 24,
-    iterations: Annotated[int, typer.Option(help="CEM iterations per plan length (I).")] = 10,
+    particles: Annotated[int, typer.Option(help="Belief particles per candidate.")] = default_of(
+        PlannerConfig, "particles"
+    ),
+    samples: Annotated[int, typer.Option(help="CEM candidates per iteration (N).")] = default_of(
+        PlannerConfig, "samples"
+    ),
+    elites: Annotated[int, typer.Option(help="CEM elites (K).")] = default_of(
+        PlannerConfig, "elites"
+    ),
+    iterations: Annotated[
+        int, typer.Option(help="CEM iterations per plan length (I).")
+    ] = default_of(PlannerConfig, "iterations"),
     accept: Annotated[
         float, typer.Option(help="Predicted success at which a shorter plan is kept.")
-    ] = 0.9,
+    ] = default_of(PlannerConfig, "accept"),
     reduced: Annotated[
         bool, reduced_option("Tiny search settings for tests and smoke runs")
     ] = False,
     loss: Annotated[
         str, typer.Option(help="Goal loss: ce (cross-entropy) or kl.", metavar="ce|kl")
-    ] = "ce",
+    ] = default_of(PlannerConfig, "loss"),
     projection: Annotated[
         str, typer.Option(help="I (E_belief[-log goal]) or M (E_goal[-log belief]).", metavar="I|M")
-    ] = "I",
+    ] = default_of(PlannerConfig, "projection"),
     terminal: Annotated[
         str,
         typer.Option(
@@ -85,7 +77,7 @@ def solve(
             "(fit; needed for kl and M).",
             metavar="particles|fit",
         ),
-    ] = "particles",
+    ] = default_of(PlannerConfig, "terminal"),
     replan: Annotated[
         bool,
         typer.Option(
@@ -136,7 +128,6 @@ def solve(
     from skillplan._paths import scene_file
     from skillplan._schema import read_toml
     from skillplan.skills.model.card import checkpoint_file, read_card
-    from skillplan.skills.plan.config import PlannerConfig
     from skillplan.skills.plan.solve_options import check_solve_options
 
     check_outputs({"--json": json_path, "--rerun": rerun, "--figure": figure})
@@ -170,21 +161,19 @@ def solve(
 
     dev = check_device(device)
     seed_everything(seed)
-    with _bars(progress) as bars:
-        result = run_solve(
-            scene,
-            model,
-            config,
-            execute=execute,
-            seed=seed,
-            progress=bars,
-            replan=replan,
-            device=dev,
-            backend=backend,
-            workers=workers,
-            address=address,
-        )
-    report = result.report
+    report = run_solve(
+        scene,
+        model,
+        config,
+        execute=execute,
+        seed=seed,
+        progress=progress,
+        replan=replan,
+        device=dev,
+        backend=backend,
+        workers=workers,
+        address=address,
+    )
     if not report["reachable"]:
         typer.echo(
             f"skillplan: warning: no plan of up to {max_steps} pushes puts any predicted pose "
@@ -200,11 +189,11 @@ def solve(
     if rerun is not None:
         from skillplan.skills.plan.solve_record import record_solve
 
-        record_solve(result, rerun)
-        result.report["rerun"] = str(rerun)
+        record_solve(report, rerun)
+        report["rerun"] = str(rerun)
     if figure is not None:
         from skillplan.skills.plan.solve_record import plot_solve
 
-        plot_solve(result, figure)
-        result.report["figure"] = str(figure)
-    emit(result.report, json_path, summaries.solve(result.report))
+        plot_solve(report, figure)
+        report["figure"] = str(figure)
+    emit(report, json_path, summaries.solve(report))

@@ -46,12 +46,13 @@ from tqdm import tqdm
 from skillplan.backend import check_backend, fan_out
 from skillplan.devices import check_recording, on_device, seeded_generator
 from skillplan.distributions import PoseMixture
+from skillplan.report import Report
 from skillplan.tasks.arm.config import SEEDINGS as SEEDINGS
 from skillplan.tasks.arm.config import START_CONFIG as START_CONFIG
 from skillplan.tasks.arm.config import SUGAR_BOX_DIMS as SUGAR_BOX_DIMS
+from skillplan.tasks.arm.config import ArmPlannerConfig as ArmPlannerConfig
 from skillplan.tasks.arm.config import Config as Config
-from skillplan.tasks.arm.config import IKSettings as IKSettings
-from skillplan.tasks.arm.config import PlannerSettings as PlannerSettings
+from skillplan.tasks.arm.config import IKConfig as IKConfig
 from skillplan.tasks.arm.config import Table as Table
 from skillplan.tasks.arm.goal import grasp_mixture, random_object_poses
 from skillplan.tasks.arm.kinematics import PALM_OFFSET, KukaIiwa
@@ -86,7 +87,7 @@ def run(
     workers: int | None = None,
     address: str | None = None,
     device: str | torch.device = "cpu",
-) -> dict[str, Any]:
+) -> Report:
     """Reachability study + planning over ``object_poses x trials`` (see the module doc).
 
     The study runs here; the ``object_poses x trials`` plans are independent units
@@ -108,7 +109,7 @@ def run(
     check_recording(device, rerun)
     with on_device(device) as dev:
         report = _run(config or Config(), seed, rerun, progress, backend, workers, address)
-    return {**report, "device": str(dev)}
+    return Report({**report, "device": str(dev)})
 
 
 def _run(
@@ -136,7 +137,7 @@ def _run(
     )
     goals = base.transformed(positions, quats)
     study = reachability_study(
-        robot, goals, table, config.samples, generator, config.ik, progress=progress
+        robot, goals, table, config.goal_samples, generator, config.ik, progress=progress
     )
     study_time = time.perf_counter() - start
     reachable = study.reachable_components  # [P, 6]
