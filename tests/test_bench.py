@@ -38,7 +38,7 @@ def test_dubins_reports_every_variant_with_the_same_outcome() -> None:
 def test_ball_quick_reports_plan_times() -> None:
     result = bench_ball(quick=True)
     for name in ("kl", "deterministic"):
-        assert set(result[name]) >= {"plan_s_median", "iterations", "samples", "horizon"}
+        assert set(result[name]) >= {"plan_s_median", "iterations", "num_samples", "horizon"}
 
 
 def test_intercept_quick_reports_the_step_rate() -> None:

@@ -66,10 +66,10 @@ def test_cli_option_defaults_are_the_config_defaults(command, config, renamed, l
 def test_the_options_that_mirror_fields_are_found():
     """The pairing above covers the options the configs name (a rename would drop one)."""
     assert set(_pairs(plan_ball.ball, BallConfig, {}, set())) >= {
-        "rollouts", "cem_samples", "cem_elites", "cem_iterations", "cem_init_variance",
+        "rollouts", "num_samples", "num_elites", "iterations", "init_variance",
     }  # fmt: skip
     assert set(_pairs(solve.solve, PlannerConfig, {}, set())) >= {
-        "particles", "samples", "elites", "iterations", "accept", "max_steps",
+        "particles", "num_samples", "num_elites", "iterations", "accept", "max_steps",
     }  # fmt: skip
     assert set(_pairs(plan_intercept.intercept, InterceptConfig, {}, set())) >= {
         "steps", "num_samples", "iterations_per_step", "init_variance", "final_variance",

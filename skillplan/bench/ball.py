@@ -27,9 +27,7 @@ def bench_ball(quick: bool = False) -> dict[str, Any]:
         scene = Scene.from_config(config)
         goal = scene.goal if objective == "kl" else Dirac(scene.goal.loc)
         problem = scene.problem(config, goal)
-        solver = CEM(
-            config.cem_samples, config.cem_elites, config.cem_iterations, config.cem_init_variance
-        )
+        solver = CEM(config.num_samples, config.num_elites, config.iterations, config.init_variance)
         init = scene.initial_guess(problem, scene.goal.loc, config.max_speed)
         times = [
             solver.solve(problem, init=init, seed=s).wall_time_s for s in range(2 if quick else 3)
@@ -37,8 +35,8 @@ def bench_ball(quick: bool = False) -> dict[str, Any]:
         result[objective] = {
             "plan_s_median": statistics.median(times),
             "plan_s": times,
-            "iterations": config.cem_iterations,
-            "samples": config.cem_samples,
+            "iterations": config.iterations,
+            "num_samples": config.num_samples,
             "horizon": config.horizon,
             "propagator": "unscented" if objective == "kl" else "mean-only",
         }

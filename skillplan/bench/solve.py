@@ -1,6 +1,6 @@
 """``skillplan bench solve``: where the skill planner's time goes and how it scales.
 
-One CEM iteration = Monte Carlo chaining of ``samples`` candidate plans with
+One CEM iteration = Monte Carlo chaining of ``num_samples`` candidate plans with
 ``particles`` particles each through the push model, plus the goal and
 collision scores. Times are medians of repeats on this machine, in one run.
 """
@@ -34,7 +34,7 @@ def bench_solve(
     scene: str = "cabinet-tall",
     particles: Sequence[int] = (16, 64, 256),
     steps: Sequence[int] = (1, 2, 3),
-    samples: int = 256,
+    num_samples: int = 256,
     repeats: int = 3,
     full_solve: bool = True,
     seed: int = 0,
@@ -44,16 +44,18 @@ def bench_solve(
     setup = prepare(scene)
     rows = []
     with torch.inference_mode():
-        model_rate = _model_throughput(setup, samples * 64, repeats, seed)
+        model_rate = _model_throughput(setup, num_samples * 64, repeats, seed)
         for p in particles:
             for s in steps:
                 planner = setup.planner(
-                    PlannerConfig(particles=p, samples=samples, elites=min(24, samples))
+                    PlannerConfig(
+                        particles=p, num_samples=num_samples, num_elites=min(24, num_samples)
+                    )
                 )
                 gen = torch.Generator().manual_seed(seed)
                 low, high = planner.low, planner.high
                 theta = low + (high - low) * torch.rand(
-                    samples, s, 5, generator=gen, dtype=low.dtype
+                    num_samples, s, 5, generator=gen, dtype=low.dtype
                 )
                 problem = planner.problem(s, planner.particles(p, gen))
 
@@ -65,9 +67,9 @@ def bench_solve(
                     {
                         "particles": p,
                         "steps": s,
-                        "samples": samples,
+                        "num_samples": num_samples,
                         "cem_iteration_s": sec,
-                        "model_rows_per_s": samples * p * s / sec,
+                        "model_rows_per_s": num_samples * p * s / sec,
                     }
                 )
         report: dict[str, Any] = {
@@ -84,7 +86,7 @@ def bench_solve(
                 "wall_time_s": time.perf_counter() - start,
                 "planner": {
                     "particles": config.particles,
-                    "samples": config.samples,
+                    "num_samples": config.num_samples,
                     "iterations": config.iterations,
                     "max_steps": config.max_steps,
                 },

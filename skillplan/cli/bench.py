@@ -111,7 +111,7 @@ def solve(
             scene,
             particles=(8, 16),
             steps=(1, 2),
-            samples=16,
+            num_samples=16,
             repeats=1,
             full_solve=False,
             seed=seed,

@@ -48,18 +48,18 @@ def ball(
     ),
     goal_center: GoalCenterOption = None,
     goal_cov: GoalCovOption = None,
-    cem_iterations: Annotated[int, typer.Option(help="CEM iterations I.")] = default_of(
-        BallConfig, "cem_iterations"
+    iterations: Annotated[int, typer.Option(help="CEM iterations I.")] = default_of(
+        BallConfig, "iterations"
     ),
-    cem_samples: Annotated[int, typer.Option(help="CEM samples per iteration N.")] = default_of(
-        BallConfig, "cem_samples"
+    num_samples: Annotated[int, typer.Option(help="CEM samples per iteration N.")] = default_of(
+        BallConfig, "num_samples"
     ),
-    cem_elites: Annotated[int, typer.Option(help="CEM elites K.")] = default_of(
-        BallConfig, "cem_elites"
+    num_elites: Annotated[int, typer.Option(help="CEM elites K.")] = default_of(
+        BallConfig, "num_elites"
     ),
-    cem_init_variance: Annotated[
+    init_variance: Annotated[
         float, typer.Option(help="Initial CEM sampling variance sigma_0^2.")
-    ] = default_of(BallConfig, "cem_init_variance"),
+    ] = default_of(BallConfig, "init_variance"),
     velocity_frame: Annotated[
         str, typer.Option(help="Launch-velocity coordinates CEM searches: aim or world.")
     ] = default_of(BallConfig, "velocity_frame"),
@@ -111,10 +111,10 @@ def ball(
             **settings,
             goal_samples=goal_samples,
             horizon=horizon,
-            cem_iterations=cem_iterations,
-            cem_samples=cem_samples,
-            cem_elites=cem_elites,
-            cem_init_variance=cem_init_variance,
+            iterations=iterations,
+            num_samples=num_samples,
+            num_elites=num_elites,
+            init_variance=init_variance,
         )
     from skillplan.devices import check_recording
     from skillplan.tasks import ball as task

@@ -49,11 +49,11 @@ def solve(
     particles: Annotated[int, typer.Option(help="Belief particles per candidate.")] = default_of(
         PlannerConfig, "particles"
     ),
-    samples: Annotated[int, typer.Option(help="CEM candidates per iteration (N).")] = default_of(
-        PlannerConfig, "samples"
-    ),
-    elites: Annotated[int, typer.Option(help="CEM elites (K).")] = default_of(
-        PlannerConfig, "elites"
+    num_samples: Annotated[
+        int, typer.Option(help="CEM candidates per iteration (N).")
+    ] = default_of(PlannerConfig, "num_samples"),
+    num_elites: Annotated[int, typer.Option(help="CEM elites (K).")] = default_of(
+        PlannerConfig, "num_elites"
     ),
     iterations: Annotated[
         int, typer.Option(help="CEM iterations per plan length (I).")
@@ -140,8 +140,8 @@ def solve(
         raise ValueError("--replan re-plans during executions: give --execute N too")
     config = PlannerConfig(  # checked even with --reduced, which replaces the search sizes
         particles=particles,
-        samples=samples,
-        elites=elites,
+        num_samples=num_samples,
+        num_elites=num_elites,
         iterations=iterations,
         max_steps=max_steps,
         accept=accept,

@@ -185,8 +185,8 @@ def test_solvers_find_the_push_length_of_a_known_goal(geometry, pushes, solver):
         position_std=1e-9,
         goal_x=0.66 + d,
         max_steps=1,
-        samples=128,
-        elites=12,
+        num_samples=128,
+        num_elites=12,
         iterations=12,
         particles=16,
         eval_particles=64,
@@ -223,7 +223,7 @@ def test_closed_loop_replans_what_open_loop_cannot_correct(geometry, pushes):
     high = pushes.bounds()[1]
     d = 0.6 * 0.5 * float(high[3] + high[4])
     settings = dict(
-        max_steps=1, samples=128, elites=12, iterations=8, particles=16, face_weight=0.0
+        max_steps=1, num_samples=128, num_elites=12, iterations=8, particles=16, face_weight=0.0
     )
     plan = planner(Slide(0.5, 0.002), pushes, geometry, 1e-9, 0.66 + d, **settings)
     rest = plan.solve(seed=0).theta  # the remaining push, planned from the mean pose

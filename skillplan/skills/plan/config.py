@@ -33,8 +33,8 @@ class PlannerConfig:
     Attributes:
         particles: initial-belief particles per candidate during the search.
         eval_particles: fresh particles for the final check of each plan length.
-        samples, elites, iterations: CEM's ``N``, ``K`` and ``I`` (App. D.2); MPPI
-            uses ``samples`` and ``iterations``.
+        num_samples, num_elites, iterations: CEM's ``N``, ``K`` and ``I`` (App. D.2); MPPI
+            uses ``num_samples`` and ``iterations``.
         max_steps: longest plan tried.
         accept: predicted success that stops the search at a shorter plan.
         tolerance: if no plan length reaches ``accept``, the shortest plan whose
@@ -57,8 +57,8 @@ class PlannerConfig:
 
     particles: int = 64
     eval_particles: int = 512
-    samples: int = 256
-    elites: int = 24
+    num_samples: int = 256
+    num_elites: int = 24
     iterations: int = 10
     max_steps: int = 2
     accept: float = 0.9
@@ -86,8 +86,8 @@ class PlannerConfig:
             **{
                 "particles": 16,
                 "eval_particles": 64,
-                "samples": 32,
-                "elites": 6,
+                "num_samples": 32,
+                "num_elites": 6,
                 "iterations": 2,
                 "max_steps": max_steps,
                 "accept": accept,
@@ -97,16 +97,16 @@ class PlannerConfig:
         )
 
     def __post_init__(self) -> None:
-        for name in ("particles", "eval_particles", "samples", "elites", "iterations"):
+        for name in ("particles", "eval_particles", "num_samples", "num_elites", "iterations"):
             check_positive_int(name, getattr(self, name))
         if not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps!r}")
         for name in ("refine_rounds", "restarts"):
             check_nonnegative_int(name, getattr(self, name))
-        if self.elites > self.samples:
-            raise ValueError("elites must not exceed samples")
+        if self.num_elites > self.num_samples:
+            raise ValueError("num_elites must not exceed num_samples")
         for what, rows in (
-            ("samples x particles", self.samples * self.particles),
+            ("num_samples x particles", self.num_samples * self.particles),
             ("eval_particles", self.eval_particles),
         ):
             if rows > MAX_BATCH:

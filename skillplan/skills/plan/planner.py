@@ -188,8 +188,10 @@ class SkillPlanner:
         c = self.config
         init, least = self.variances(c.init_variance), self.variances(c.min_variance)
         if c.solver == "mppi":
-            return MPPI(c.samples, c.iterations, init_variance=init, final_variance=least)
-        return CEM(c.samples, c.elites, c.iterations, init_variance=init, min_variance=least)
+            return MPPI(c.num_samples, c.iterations, init_variance=init, final_variance=least)
+        return CEM(
+            c.num_samples, c.num_elites, c.iterations, init_variance=init, min_variance=least
+        )
 
     def variances(self, fraction: float) -> Tensor:
         """``fraction * range^2`` per push coordinate, ``[5]``, taken as ``(sqrt(fraction)

@@ -62,10 +62,10 @@ class Config:
         launch_variance: variance of the launched state, per coordinate: the
             launch is (almost) exact; a tiny floor keeps the belief full rank.
         beta: unscented-transform spread (paper: 2).
-        cem_iterations: ``I`` (paper: 50).
-        cem_samples: ``N`` (paper: 500).
-        cem_elites: ``K`` (paper: 20).
-        cem_init_variance: ``sigma_0^2`` (paper: 0.8).
+        iterations: ``I`` (paper: 50).
+        num_samples: ``N`` (paper: 500).
+        num_elites: ``K`` (paper: 20).
+        init_variance: ``sigma_0^2`` (paper: 0.8).
         goal_samples: point goals for ``logpdf`` and ``deterministic`` (paper: 50).
     """
 
@@ -89,10 +89,10 @@ class Config:
     map_high: Pair = (12.0, 5.0)
     launch_variance: float = 1e-6
     beta: float = 2.0
-    cem_iterations: int = 50
-    cem_samples: int = 500
-    cem_elites: int = 20
-    cem_init_variance: float = 0.8
+    iterations: int = 50
+    num_samples: int = 500
+    num_elites: int = 20
+    init_variance: float = 0.8
     goal_samples: int = 50
 
     def __post_init__(self) -> None:
@@ -101,9 +101,9 @@ class Config:
         for name in (
             "rollouts",
             "horizon",
-            "cem_iterations",
-            "cem_samples",
-            "cem_elites",
+            "iterations",
+            "num_samples",
+            "num_elites",
             "goal_samples",
         ):
             check_positive_int(name, getattr(self, name))
@@ -112,8 +112,8 @@ class Config:
                 f"rollouts must lie in [2, {MAX_ROLLOUTS}] (at least 2 to fit a Gaussian), "
                 f"got {self.rollouts}"
             )
-        if self.cem_elites > self.cem_samples:
-            raise ValueError("cem_elites must not exceed cem_samples")
+        if self.num_elites > self.num_samples:
+            raise ValueError("num_elites must not exceed num_samples")
         for name in (
             "dt",
             "mass",
@@ -124,7 +124,7 @@ class Config:
             "max_speed",
             "launch_variance",
             "beta",
-            "cem_init_variance",
+            "init_variance",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -161,9 +161,9 @@ class Config:
         """A fast setting for tests: CEM 12 x 150 (K = 10), 4 goal samples, 200 rollouts,
         horizon 40 (the ball is at rest after about 25 steps)."""
         fast: dict[str, Any] = {
-            "cem_iterations": 12,
-            "cem_samples": 150,
-            "cem_elites": 10,
+            "iterations": 12,
+            "num_samples": 150,
+            "num_elites": 10,
             "goal_samples": 4,
             "rollouts": 200,
             "horizon": 40,

@@ -130,7 +130,7 @@ def plan_and_evaluate(config: Config, *, seed: int = 0, progress: bool = False) 
         targets = scene.goal.loc.unsqueeze(0)
         goals = [scene.goal]
     plan_seeds = torch.randint(2**31 - 1, (len(goals),), generator=gen).tolist()
-    solver = CEM(c.cem_samples, c.cem_elites, c.cem_iterations, c.cem_init_variance)
+    solver = CEM(c.num_samples, c.num_elites, c.iterations, c.init_variance)
     launches, paths, covs, costs, histories = [], [], [], [], []
     plan_time = 0.0
     for goal, target, plan_seed in tqdm(
