@@ -21,8 +21,24 @@ ArrayLike: TypeAlias = Any
 """A torch tensor, numpy array or nested sequence of numbers."""
 Float: TypeAlias = NDArray[np.float64]
 
+__all__ = [
+    "ArrayLike",
+    "Float",
+    "as_colors",
+    "as_points",
+    "as_radii",
+    "as_sigmas",
+    "as_tensor",
+    "check_int",
+    "check_positive",
+    "check_psd",
+    "lift_3d",
+    "shape_error",
+]
 
-def _check_int(name: str, value: Any) -> int:
+
+def check_int(name: str, value: Any) -> int:
+    """``value`` as an ``int`` (anything with ``__index__``, not ``bool``)."""
     if isinstance(value, bool):
         raise ValueError(f"{name} must be an integer, got {value!r}")
     try:
@@ -31,7 +47,7 @@ def _check_int(name: str, value: Any) -> int:
         raise ValueError(f"{name} must be an integer, got {value!r}") from None
 
 
-def _tensor(name: str, value: ArrayLike) -> torch.Tensor:
+def as_tensor(name: str, value: ArrayLike) -> torch.Tensor:
     """``value`` as a finite float64 CPU tensor (gradients detached)."""
     try:
         if torch.is_tensor(value):
@@ -52,19 +68,20 @@ def _is_int(t: torch.Tensor) -> bool:
     return not t.is_floating_point() and not t.is_complex() and t.dtype != torch.bool
 
 
-def _shape_error(name: str, expected: str, t: torch.Tensor) -> ValueError:
+def shape_error(name: str, expected: str, t: torch.Tensor) -> ValueError:
+    """The ``ValueError`` for a ``[..., d]`` argument of the wrong shape."""
     return ValueError(f"{name} must have shape {expected} with d in (2, 3), got {tuple(t.shape)}")
 
 
-def _points(name: str, value: ArrayLike, expected: str, ndim: int) -> torch.Tensor:
+def as_points(name: str, value: ArrayLike, expected: str, ndim: int) -> torch.Tensor:
     """Tensor of shape ``[..., d]`` with ``ndim`` dims and ``d`` in (2, 3)."""
-    t = _tensor(name, value)
+    t = as_tensor(name, value)
     if t.dim() != ndim or t.shape[-1] not in (2, 3):
-        raise _shape_error(name, expected, t)
+        raise shape_error(name, expected, t)
     return t
 
 
-def _lift(t: torch.Tensor) -> Float:
+def lift_3d(t: torch.Tensor) -> Float:
     """``[..., 2]`` or ``[..., 3]`` -> numpy ``[..., 3]`` with ``z = 0`` for 2-D."""
     a = t.numpy()
     if a.shape[-1] == 2:
@@ -72,7 +89,8 @@ def _lift(t: torch.Tensor) -> Float:
     return a
 
 
-def _positive(name: str, value: float) -> float:
+def check_positive(name: str, value: float) -> float:
+    """``value`` as a strictly positive finite ``float``."""
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -82,11 +100,11 @@ def _positive(name: str, value: float) -> float:
     return v
 
 
-def _radii(name: str, value: ArrayLike | None, n: int) -> NDArray[np.float32] | None:
+def as_radii(name: str, value: ArrayLike | None, n: int) -> NDArray[np.float32] | None:
     """``None``, a scalar or ``[n]`` strictly positive radii -> float32 ``[1]`` or ``[n]``."""
     if value is None:
         return None
-    t = _tensor(name, value)
+    t = as_tensor(name, value)
     if t.dim() == 0:
         t = t.reshape(1)
     if t.dim() != 1 or t.shape[0] not in (1, n):
@@ -96,13 +114,13 @@ def _radii(name: str, value: ArrayLike | None, n: int) -> NDArray[np.float32] | 
     return t.numpy().astype(np.float32)
 
 
-def _colors(name: str, value: ArrayLike | None, n: int = 1) -> NDArray[np.uint8] | None:
+def as_colors(name: str, value: ArrayLike | None, n: int = 1) -> NDArray[np.uint8] | None:
     """``None``, one color ``[3|4]`` or ``n`` colors ``[n, 3|4]`` -> uint8 RGBA ``[1|n, 4]``."""
     if value is None:
         return None
     raw = value.detach().cpu() if torch.is_tensor(value) else np.asarray(value)
     is_int = _is_int(raw) if torch.is_tensor(raw) else np.issubdtype(raw.dtype, np.integer)
-    t = _tensor(name, raw)
+    t = as_tensor(name, raw)
     shape = tuple(t.shape)
     if t.dim() == 1:
         t = t.reshape(1, -1)
@@ -122,7 +140,7 @@ def _colors(name: str, value: ArrayLike | None, n: int = 1) -> NDArray[np.uint8]
     return rgba
 
 
-def _psd(name: str, cov: torch.Tensor) -> torch.Tensor:
+def check_psd(name: str, cov: torch.Tensor) -> torch.Tensor:
     """Require symmetric positive *semi*-definite ``[..., d, d]`` (degenerate is drawn flat)."""
     scale = cov.abs().amax(dim=(-2, -1), keepdim=True).clamp_min(1e-300)
     tol = 1e-6
@@ -134,8 +152,9 @@ def _psd(name: str, cov: torch.Tensor) -> torch.Tensor:
     return cov
 
 
-def _sigmas(name: str, value: float | Sequence[float]) -> list[float]:
+def as_sigmas(name: str, value: float | Sequence[float]) -> list[float]:
+    """One or more positive sigma levels (ellipse scales) as a non-empty list."""
     values = [value] if isinstance(value, int | float) else list(value)
     if not values:
         raise ValueError(f"{name} must hold at least one value")
-    return [_positive(name, v) for v in values]
+    return [check_positive(name, v) for v in values]

@@ -8,10 +8,12 @@ import numpy as np
 import roma
 import torch
 
-from skillplan.viz._checks import Float, _lift
+from skillplan.viz._checks import Float, lift_3d
+
+__all__ = ["sigma_ellipsoids"]
 
 
-def _ellipsoids(
+def sigma_ellipsoids(
     means: torch.Tensor, covs: torch.Tensor, sigmas: Sequence[float]
 ) -> tuple[Float, Float, Float]:
     """Centers, half-sizes and quaternions ``[N * S, 3|3|4]`` of sigma-ellipsoids.
@@ -31,5 +33,5 @@ def _ellipsoids(
     quats = roma.rotmat_to_unitquat(torch.from_numpy(rot)).numpy()
     s = np.asarray(sigmas, dtype=np.float64)
     half = (std[:, None, :] * s[None, :, None]).reshape(-1, 3)
-    centers = np.repeat(_lift(means), len(s), axis=0)
+    centers = np.repeat(lift_3d(means), len(s), axis=0)
     return centers, half, np.repeat(quats, len(s), axis=0)

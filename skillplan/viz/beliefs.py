@@ -10,18 +10,18 @@ from numpy.typing import NDArray
 
 from skillplan.viz._checks import (
     ArrayLike,
-    _colors,
-    _lift,
-    _points,
-    _positive,
-    _psd,
-    _radii,
-    _shape_error,
-    _sigmas,
-    _tensor,
+    as_colors,
+    as_points,
+    as_radii,
+    as_sigmas,
+    as_tensor,
+    check_positive,
+    check_psd,
+    lift_3d,
+    shape_error,
 )
-from skillplan.viz._geometry import _ellipsoids
-from skillplan.viz.recording import STEP_TIMELINE, RecordingLike, _stream, entity_path
+from skillplan.viz._geometry import sigma_ellipsoids
+from skillplan.viz.recording import STEP_TIMELINE, RecordingLike, entity_path, stream_of
 
 
 def _time_column(n: int) -> rr.TimeColumn:
@@ -65,22 +65,22 @@ def log_belief(
     Returns:
         The entity path ``E``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    mu = _points("means", means, "[T, d]", 2)
+    mu = as_points("means", means, "[T, d]", 2)
     t_len, d = mu.shape
-    cov = _tensor("covariances", covariances)
+    cov = as_tensor("covariances", covariances)
     if tuple(cov.shape) != (t_len, d, d):
         raise ValueError(
             f"covariances must have shape [T, d, d] = {[t_len, d, d]} to match means, "
             f"got {tuple(cov.shape)}"
         )
-    _psd("covariances", cov)
-    s = _positive("sigma", sigma)
-    rgba = _colors("color", color)
-    centers, half, quats = _ellipsoids(mu, cov, [s])
+    check_psd("covariances", cov)
+    s = check_positive("sigma", sigma)
+    rgba = as_colors("color", color)
+    centers, half, quats = sigma_ellipsoids(mu, cov, [s])
     stream.log(
-        f"{root}/mean", rr.LineStrips3D([_lift(mu)], colors=rgba), static=static, strict=True
+        f"{root}/mean", rr.LineStrips3D([lift_3d(mu)], colors=rgba), static=static, strict=True
     )
     stream.log(
         f"{root}/ellipses",
@@ -98,7 +98,7 @@ def log_belief(
         stream.send_columns(
             f"{root}/per_step/mean",
             indexes=[_time_column(t_len)],
-            columns=rr.Points3D.columns(positions=_lift(mu), colors=_repeat(rgba, t_len)),
+            columns=rr.Points3D.columns(positions=lift_3d(mu), colors=_repeat(rgba, t_len)),
             strict=True,
         )
         stream.send_columns(
@@ -132,13 +132,13 @@ def log_sigma_points(
     the ``step`` timeline at ``step = 0 .. T-1``.  ``radii`` is a scalar.
     Returns ``E = world/<path>``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    pts = _points("points", points, "[T, P, d]", 3)
+    pts = as_points("points", points, "[T, P, d]", 3)
     t_len, p_len, _ = pts.shape
-    flat = _lift(pts.reshape(t_len * p_len, -1))
-    rgba = _colors("color", color)
-    r = _radii("radii", radii, 1)
+    flat = lift_3d(pts.reshape(t_len * p_len, -1))
+    rgba = as_colors("color", color)
+    r = as_radii("radii", radii, 1)
     stream.log(root, rr.Points3D(flat, colors=rgba, radii=r), static=static, strict=True)
     if per_step:
         stream.send_columns(
@@ -174,27 +174,27 @@ def log_gaussian(
     Logs ``K * len(sigmas)`` instances at ``E = world/<path>``, ordered
     component-major, and returns ``E``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    mu = _tensor("mean", mean)
+    mu = as_tensor("mean", mean)
     if mu.dim() not in (1, 2) or mu.shape[-1] not in (2, 3):
-        raise _shape_error("mean", "[d] or [K, d]", mu)
+        raise shape_error("mean", "[d] or [K, d]", mu)
     d = mu.shape[-1]
-    c = _tensor("cov", cov)
+    c = as_tensor("cov", cov)
     if c.shape != (*mu.shape, d):
         raise ValueError(
             f"cov must have shape {[*mu.shape, d]} to match mean, got {tuple(c.shape)}"
         )
     mu, c = mu.reshape(-1, d), c.reshape(-1, d, d)
-    _psd("cov", c)
-    centers, half, quats = _ellipsoids(mu, c, _sigmas("sigmas", sigmas))
+    check_psd("cov", c)
+    centers, half, quats = sigma_ellipsoids(mu, c, as_sigmas("sigmas", sigmas))
     stream.log(
         root,
         rr.Ellipsoids3D(
             centers=centers,
             half_sizes=half,
             quaternions=quats,
-            colors=_colors("color", color),
+            colors=as_colors("color", color),
             fill_mode="MajorWireframe",
         ),
         static=static,

@@ -7,14 +7,14 @@ import rerun as rr
 
 from skillplan.viz._checks import (
     ArrayLike,
-    _colors,
-    _lift,
-    _points,
-    _radii,
-    _shape_error,
-    _tensor,
+    as_colors,
+    as_points,
+    as_radii,
+    as_tensor,
+    lift_3d,
+    shape_error,
 )
-from skillplan.viz.recording import RecordingLike, _stream, entity_path
+from skillplan.viz.recording import RecordingLike, entity_path, stream_of
 
 
 def log_path(
@@ -31,17 +31,17 @@ def log_path(
     Logs a ``LineStrips3D`` at ``E = world/<path>`` and returns ``E``; ``radii`` is the
     line radius.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    pts = _tensor("points", points)
+    pts = as_tensor("points", points)
     if pts.dim() == 2:
         pts = pts.unsqueeze(0)
     if pts.dim() != 3 or pts.shape[-1] not in (2, 3):
-        raise _shape_error("points", "[T, d] or [N, T, d]", pts)
+        raise shape_error("points", "[T, d] or [N, T, d]", pts)
     stream.log(
         root,
         rr.LineStrips3D(
-            list(_lift(pts)), colors=_colors("color", color), radii=_radii("radii", radii, 1)
+            list(lift_3d(pts)), colors=as_colors("color", color), radii=as_radii("radii", radii, 1)
         ),
         static=static,
         strict=True,
@@ -62,14 +62,14 @@ def log_points(
 
     ``colors`` is one color or ``[N, 3|4]``; ``radii`` a scalar or ``[N]``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    pts = _points("points", points, "[N, d]", 2)
+    pts = as_points("points", points, "[N, d]", 2)
     n = pts.shape[0]
     stream.log(
         root,
         rr.Points3D(
-            _lift(pts), colors=_colors("colors", colors, n), radii=_radii("radii", radii, n)
+            lift_3d(pts), colors=as_colors("colors", colors, n), radii=as_radii("radii", radii, n)
         ),
         static=static,
         strict=True,
@@ -94,17 +94,17 @@ def log_spheres(
 
     Returns ``E = world/<path>``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    c = _points("centers", centers, "[N, d]", 2)
+    c = as_points("centers", centers, "[N, d]", 2)
     n = c.shape[0]
-    r = _radii("radii", radii, n)
+    r = as_radii("radii", radii, n)
     assert r is not None
     half = np.repeat(np.broadcast_to(r, (n,))[:, None], 3, axis=1)
     stream.log(
         root,
         rr.Ellipsoids3D(
-            centers=_lift(c), half_sizes=half, colors=_colors("color", color), fill_mode="Solid"
+            centers=lift_3d(c), half_sizes=half, colors=as_colors("color", color), fill_mode="Solid"
         ),
         static=static,
         strict=True,
@@ -127,12 +127,12 @@ def log_box(
     ``low <= high``; 2-D boxes are flat rectangles at ``z = 0``.
     Returns ``E = world/<path>``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    lo = _tensor("low", low)
-    hi = _tensor("high", high)
+    lo = as_tensor("low", low)
+    hi = as_tensor("high", high)
     if lo.dim() not in (1, 2) or lo.shape[-1] not in (2, 3):
-        raise _shape_error("low", "[d] or [K, d]", lo)
+        raise shape_error("low", "[d] or [K, d]", lo)
     if hi.shape != lo.shape:
         raise ValueError(
             f"high must have the same shape as low {tuple(lo.shape)}, got {tuple(hi.shape)}"
@@ -140,10 +140,10 @@ def log_box(
     lo, hi = lo.reshape(-1, lo.shape[-1]), hi.reshape(-1, lo.shape[-1])
     if bool((hi < lo).any()):
         raise ValueError("box bounds must satisfy low <= high")
-    mins = _lift(lo)
+    mins = lift_3d(lo)
     stream.log(
         root,
-        rr.Boxes3D(mins=mins, sizes=_lift(hi) - mins, colors=_colors("color", color)),
+        rr.Boxes3D(mins=mins, sizes=lift_3d(hi) - mins, colors=as_colors("color", color)),
         static=static,
         strict=True,
     )
@@ -163,17 +163,17 @@ def log_arrows(
 
     Returns ``E = world/<path>``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    o = _points("origins", origins, "[N, d]", 2)
-    v = _tensor("vectors", vectors)
+    o = as_points("origins", origins, "[N, d]", 2)
+    v = as_tensor("vectors", vectors)
     if v.shape != o.shape:
         raise ValueError(
             f"vectors must have the same shape as origins {tuple(o.shape)}, got {tuple(v.shape)}"
         )
     stream.log(
         root,
-        rr.Arrows3D(origins=_lift(o), vectors=_lift(v), colors=_colors("color", color)),
+        rr.Arrows3D(origins=lift_3d(o), vectors=lift_3d(v), colors=as_colors("color", color)),
         static=static,
         strict=True,
     )
@@ -185,9 +185,9 @@ def log_scalar(rec: RecordingLike, path: str, value: float | ArrayLike) -> str:
 
     It is logged at the recording's current ``step``; returns ``E = world/<path>``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    v = _tensor("value", value)
+    v = as_tensor("value", value)
     if v.numel() != 1:
         raise ValueError(f"value must be a single number, got shape {tuple(v.shape)}")
     stream.log(root, rr.Scalars(float(v.reshape(()))), strict=True)

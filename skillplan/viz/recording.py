@@ -10,7 +10,7 @@ from typing import TypeAlias
 
 import rerun as rr
 
-from skillplan.viz._checks import _check_int
+from skillplan.viz._checks import check_int
 
 WORLD = "world"
 STEP_TIMELINE = "step"
@@ -59,7 +59,7 @@ class Recording:
 
     def set_step(self, t: int) -> None:
         """Set the ``step`` timeline for everything logged afterwards on this thread."""
-        self.step = _check_int("step", t)
+        self.step = check_int("step", t)
         self.stream.set_time(STEP_TIMELINE, sequence=self.step)
 
     def __enter__(self) -> Recording:
@@ -133,7 +133,8 @@ def open_recording(path: str | os.PathLike[str], application_id: str = "skillpla
 RecordingLike: TypeAlias = Recording | rr.RecordingStream
 
 
-def _stream(rec: RecordingLike) -> rr.RecordingStream:
+def stream_of(rec: RecordingLike) -> rr.RecordingStream:
+    """The Rerun stream behind ``rec`` (a :class:`Recording` or a raw stream)."""
     if isinstance(rec, Recording):
         return rec.stream
     if isinstance(rec, rr.RecordingStream):
@@ -146,7 +147,7 @@ def set_step(rec: RecordingLike, t: int) -> None:
     if isinstance(rec, Recording):
         rec.set_step(t)
     else:
-        _stream(rec).set_time(STEP_TIMELINE, sequence=_check_int("step", t))
+        stream_of(rec).set_time(STEP_TIMELINE, sequence=check_int("step", t))
 
 
 def entity_path(path: str) -> str:

@@ -8,15 +8,15 @@ import numpy as np
 import rerun as rr
 
 from skillplan._validation import check_unit_quaternion
-from skillplan.viz._checks import ArrayLike, Float, _colors, _tensor
-from skillplan.viz.recording import RecordingLike, _stream, entity_path
+from skillplan.viz._checks import ArrayLike, Float, as_colors, as_tensor
+from skillplan.viz.recording import RecordingLike, entity_path, stream_of
 
 
 def _transform(translation: ArrayLike, quaternion: ArrayLike) -> tuple[Float, Float]:
-    tr = _tensor("translation", translation)
+    tr = as_tensor("translation", translation)
     if tuple(tr.shape) != (3,):
         raise ValueError(f"translation must have shape [3], got {tuple(tr.shape)}")
-    q = _tensor("quaternion", quaternion)
+    q = as_tensor("quaternion", quaternion)
     if tuple(q.shape) != (4,):
         raise ValueError(f"quaternion must have shape [4] (x, y, z, w), got {tuple(q.shape)}")
     check_unit_quaternion("quaternion", q)
@@ -37,7 +37,7 @@ def log_transform(
     logged at ``E = world/<path>`` and below (e.g. a robot link whose mesh was
     logged once, statically).  Returns ``E``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
     tr, q = _transform(translation, quaternion)
     stream.log(
@@ -70,19 +70,19 @@ def log_mesh(
 
     Returns ``E``.
     """
-    stream = _stream(rec)
+    stream = stream_of(rec)
     root = entity_path(path)
-    verts = _tensor("vertices", vertices)
+    verts = as_tensor("vertices", vertices)
     if verts.dim() != 2 or verts.shape[-1] != 3:
         raise ValueError(f"vertices must have shape [V, 3], got {tuple(verts.shape)}")
-    f = _tensor("faces", faces)
+    f = as_tensor("faces", faces)
     if f.dim() != 2 or f.shape[-1] != 3:
         raise ValueError(f"faces must have shape [F, 3], got {tuple(f.shape)}")
     if bool((f != f.round()).any()):
         raise ValueError("faces must hold integer vertex indices")
     if bool(((f < 0) | (f >= verts.shape[0])).any()):
         raise ValueError(f"faces must index vertices in 0..{verts.shape[0] - 1}")
-    rgba = _colors("color", color)
+    rgba = as_colors("color", color)
     parts: list[Any] = [
         rr.Mesh3D(
             vertex_positions=verts.numpy(),
