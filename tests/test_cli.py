@@ -97,10 +97,10 @@ USAGE_ERRORS = [
 
 def test_usage_errors_exit_2_with_one_line():
     """Click's usage errors through the real entry point: one line naming the flag, not a box."""
-    from tests.tasks.check import _CLI_ERRORS_SCRIPT
+    from tests.tasks.check import CLI_ERRORS_SCRIPT
 
     cases = [args for args, _ in USAGE_ERRORS]
-    script = _CLI_ERRORS_SCRIPT.format(cases=cases, command=[])
+    script = CLI_ERRORS_SCRIPT.format(cases=cases, command=[])
     proc = subprocess.run(
         [sys.executable, "-c", script], capture_output=True, text=True, check=True
     )

@@ -12,7 +12,6 @@ from torch.distributions import Distribution
 
 from skillplan.distributions import GMM, Dirac, Gaussian, Mixture, TruncatedGaussian, Uniform
 from skillplan.losses import (
-    _dispatch,
     cross_entropy,
     entropy,
     information_loss,
@@ -59,8 +58,7 @@ GOALS_M = {  # goals whose M-projection against a Gaussian belief has a closed f
 @pytest.mark.parametrize("name", sorted(GOALS_M))
 def test_m_projection_closed_form_matches_monte_carlo(name):
     goal = GOALS_M[name]
-    assert _dispatch(type(goal), Gaussian) is not None
-    closed = float(cross_entropy(BELIEF, goal, "M", method="closed"))
+    closed = float(cross_entropy(BELIEF, goal, "M", method="closed"))  # raises without one
     mc, se = mc_cross_entropy(goal, BELIEF)
     assert abs(closed - mc) <= 5 * se + 1e-12, (closed, mc, se)
 

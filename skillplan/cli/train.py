@@ -21,7 +21,7 @@ from skillplan.cli.common import (
 )
 
 
-def _collect_command(manifest: dict, data: Path) -> str:
+def collect_command(manifest: dict, data: Path) -> str:
     """The ``skillplan collect`` line that regenerates the dataset of ``manifest``."""
     scene = manifest["scene"]
     focus = scene["sampling"].get("focus", 0.0)  # absent from datasets collected before it
@@ -120,7 +120,7 @@ def train(
         + (f" --config {config}" if config is not None else "")
         + f" --out {out} --seed {seed}"
     )
-    report["commands"] = {"collect": _collect_command(manifest, data), "train": command}
+    report["commands"] = {"collect": collect_command(manifest, data), "train": command}
     report["checkpoint"] = str(out)
     report["card"] = str(card_path(out))
     card = save_model(trained, out, report)

@@ -13,7 +13,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-_LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
+__all__ = ["LOG_SQRT_2PI", "standard_icdf", "standard_moments"]
+
+LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
+"""``log sqrt(2 pi)``, the normal density's log-normaliser per dimension."""
 # Below this standardised variance the 1-D closed form cancels; use quadrature.
 _LOCAL_VARIANCE = 0.1
 
@@ -22,7 +25,7 @@ def _log_phi(x: Tensor) -> Tensor:
     """log N(x | 0, 1); ``-inf`` at ``+/-inf`` with a zero (not NaN) gradient."""
     finite = torch.isfinite(x)
     safe = torch.where(finite, x, torch.zeros_like(x))
-    return torch.where(finite, -0.5 * safe * safe - _LOG_SQRT_2PI, torch.full_like(x, -math.inf))
+    return torch.where(finite, -0.5 * safe * safe - LOG_SQRT_2PI, torch.full_like(x, -math.inf))
 
 
 def _log_ndtr(x: Tensor) -> Tensor:
@@ -50,7 +53,7 @@ def _standard_log_mass(alpha: Tensor, beta: Tensor) -> Tensor:
     return l_hi + torch.log(-torch.expm1(l_lo - l_hi))
 
 
-def _standard_moments(alpha: Tensor, beta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def standard_moments(alpha: Tensor, beta: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """``(log Z, mean, variance)`` of N(0, 1) truncated to ``[alpha, beta]``, element-wise.
 
     Closed form ``mean = ra - rb``, ``var = 1 + (alpha - mean) ra - (beta - mean) rb``
@@ -115,7 +118,7 @@ def _log_ndtri(log_p: Tensor) -> Tensor:
         return torch.where(deep, z_tail, z)
 
 
-def _standard_icdf(alpha: Tensor, beta: Tensor, u: Tensor) -> Tensor:
+def standard_icdf(alpha: Tensor, beta: Tensor, u: Tensor) -> Tensor:
     """Quantile ``u`` of N(0, 1) truncated to ``[alpha, beta]`` (exact, reparameterisable).
 
     Solves ``log Phi(z) = log(Phi(lo) + u (Phi(hi) - Phi(lo)))`` in the lower-tail

@@ -15,7 +15,9 @@ import numpy as np
 from scipy import integrate, special
 from scipy.stats import multivariate_normal
 
-from skillplan.distributions._truncated_1d import _LOG_SQRT_2PI
+from skillplan.distributions._truncated_1d import LOG_SQRT_2PI
+
+__all__ = ["tallis_moments"]
 
 # Relative accuracy asked of the quasi-Monte Carlo box probabilities (dimension >= 4).
 _QMC_RELEPS = 1e-7
@@ -95,7 +97,7 @@ def _gauss_log_density(x: np.ndarray, cov: np.ndarray) -> float:
     """log N(x | 0, cov) for a finite ``x``."""
     chol = np.linalg.cholesky(cov)
     y = np.linalg.solve(chol, x)
-    return float(-0.5 * y @ y - np.log(np.diag(chol)).sum() - len(x) * _LOG_SQRT_2PI)
+    return float(-0.5 * y @ y - np.log(np.diag(chol)).sum() - len(x) * LOG_SQRT_2PI)
 
 
 def _marginal_density(
@@ -121,7 +123,7 @@ def _marginal_density(
     return math.exp(_gauss_log_density(x, s_ii) - log_z) * p
 
 
-def _tallis_moments(
+def tallis_moments(
     a: np.ndarray, b: np.ndarray, cov: np.ndarray
 ) -> tuple[float, np.ndarray, np.ndarray]:
     """``(log Z, E[X], Cov[X])`` of ``N(0, cov)`` truncated to ``[a, b]`` (float64).

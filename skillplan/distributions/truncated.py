@@ -17,11 +17,11 @@ import numpy as np
 import torch
 from torch import Tensor
 from torch.distributions import Distribution, MultivariateNormal, constraints
-from torch.types import _size
 
+from skillplan._types import Shape
 from skillplan._validation import check_covariance, check_event_vector
-from skillplan.distributions._truncated_1d import _LOG_SQRT_2PI, _standard_icdf, _standard_moments
-from skillplan.distributions._truncated_box import _tallis_moments
+from skillplan.distributions._truncated_1d import LOG_SQRT_2PI, standard_icdf, standard_moments
+from skillplan.distributions._truncated_box import tallis_moments
 
 # Rejection sampling refuses boxes holding less Gaussian mass than this.
 MIN_REJECTION_MASS = 1e-4
@@ -137,7 +137,7 @@ class TruncatedGaussian(Distribution):
 
     def _diagonal_moments(self) -> tuple[Tensor, Tensor, Tensor]:
         sd, alpha, beta = self._standardised_bounds()
-        log_z, mean, var = _standard_moments(alpha, beta)
+        log_z, mean, var = standard_moments(alpha, beta)
         dtype = self.loc.dtype
         return (
             log_z.sum(-1).to(dtype),
@@ -162,7 +162,7 @@ class TruncatedGaussian(Distribution):
             mu, sigma = row[:n], row[n : n + n * n].reshape(n, n)
             lo, hi = row[n + n * n : 2 * n + n * n], row[2 * n + n * n :]
             sigma = (sigma + sigma.T) / 2
-            log_z[i], m, covariance[i] = _tallis_moments(lo - mu, hi - mu, sigma)
+            log_z[i], m, covariance[i] = tallis_moments(lo - mu, hi - mu, sigma)
             mean[i] = mu + m
         inverse = inverse.reshape(-1)
         log_z, mean, covariance = log_z[inverse], mean[inverse], covariance[inverse]
@@ -187,7 +187,7 @@ class TruncatedGaussian(Distribution):
         return self.factorised
 
     def expand(
-        self, batch_shape: _size, _instance: Distribution | None = None
+        self, batch_shape: Shape, _instance: Distribution | None = None
     ) -> TruncatedGaussian:
         new = self._get_checked_instance(TruncatedGaussian, _instance)
         shape = torch.Size(batch_shape)
@@ -243,9 +243,9 @@ class TruncatedGaussian(Distribution):
         solved = torch.cholesky_solve(second, self.scale_tril)
         half_log_det = self.scale_tril.diagonal(0, -2, -1).log().sum(-1)
         trace = solved.diagonal(0, -2, -1).sum(-1)
-        return self.log_normalizer + half_log_det + n * _LOG_SQRT_2PI + 0.5 * trace
+        return self.log_normalizer + half_log_det + n * LOG_SQRT_2PI + 0.5 * trace
 
-    def rsample(self, sample_shape: _size = torch.Size()) -> Tensor:
+    def rsample(self, sample_shape: Shape = torch.Size()) -> Tensor:
         """Samples ``[*sample_shape, ..., n]``; reparameterised when ``Sigma`` is diagonal.
 
         Diagonal: inverse CDF per coordinate. General: rejection sampling (no gradient).
@@ -255,12 +255,12 @@ class TruncatedGaussian(Distribution):
             return self._rejection_sample(torch.Size(sample_shape))
         sd, alpha, beta = self._standardised_bounds()
         u = torch.rand(shape, dtype=torch.float64, device=self.loc.device)
-        z = _standard_icdf(alpha, beta, u)
+        z = standard_icdf(alpha, beta, u)
         x = self.loc.double() + sd * z
         x = torch.minimum(torch.maximum(x, self.low.double()), self.high.double())
         return x.to(self.loc.dtype)
 
-    def sample(self, sample_shape: _size = torch.Size()) -> Tensor:
+    def sample(self, sample_shape: Shape = torch.Size()) -> Tensor:
         with torch.no_grad():
             return self.rsample(sample_shape)
 

@@ -21,7 +21,7 @@ from skillplan.propagation.dynamics import Dynamics
 from skillplan.propagation.unscented import (
     Propagator,
     UnscentedTransform,
-    _stepwise,
+    stepwise_rollout,
 )
 
 
@@ -98,7 +98,7 @@ def rollout(
     if moments is not None:
         means, trils = moments(mean, tril, actions, dynamics)
     else:
-        means, trils = _stepwise(propagator, mean, tril, actions, dynamics)
+        means, trils = stepwise_rollout(propagator, mean, tril, actions, dynamics)
     return BeliefTrajectory(means, trils, propagator)
 
 

@@ -17,7 +17,14 @@ from skillplan.distributions import Gaussian
 from skillplan.propagation.beliefs import GaussianBelief
 from skillplan.propagation.dynamics import Dynamics
 
-__all__ = ["BATCH_LAST_MIN", "MeanOnly", "Propagator", "UnscentedTransform", "robust_cholesky"]
+__all__ = [
+    "BATCH_LAST_MIN",
+    "MeanOnly",
+    "Propagator",
+    "UnscentedTransform",
+    "robust_cholesky",
+    "stepwise_rollout",
+]
 
 BATCH_LAST_MIN = 64
 """Batch size from which :meth:`UnscentedTransform.rollout_moments` runs the batch-last
@@ -151,12 +158,16 @@ class UnscentedTransform:
         means and factors then come back as views of ``[T + 1, n, (n,) N]`` storage).
         """
         if torch.is_grad_enabled():
-            return _stepwise(self, mean, scale_tril, actions, dynamics)
+            return stepwise_rollout(self, mean, scale_tril, actions, dynamics)
         if getattr(dynamics, "batch_last", False) and math.prod(mean.shape[:-1]) >= BATCH_LAST_MIN:
             moments = _batch_last_rollout(self.beta, mean, scale_tril, actions, dynamics)
         else:
             moments = self._buffered_rollout(mean, scale_tril, actions, dynamics)
-        return _stepwise(self, mean, scale_tril, actions, dynamics) if moments is None else moments
+        return (
+            stepwise_rollout(self, mean, scale_tril, actions, dynamics)
+            if moments is None
+            else moments
+        )
 
     def _buffered_rollout(
         self, mean: Tensor, scale_tril: Tensor, actions: Tensor, dynamics: Dynamics
@@ -327,10 +338,14 @@ def _flat(value: Tensor, shape: tuple[int, ...]) -> Tensor:
     return value if value.dim() == 3 else value.reshape(-1, *shape[-2:])
 
 
-def _stepwise(
+def stepwise_rollout(
     propagator: Propagator, mean: Tensor, scale_tril: Tensor, actions: Tensor, dynamics: Dynamics
 ) -> tuple[Tensor, Tensor]:
-    """Step-by-step rollout with ``propagator.propagate`` (autograd-safe)."""
+    """Step-by-step rollout with ``propagator.propagate`` (autograd-safe, Sec. 6.1).
+
+    ``mean [..., n]`` and ``scale_tril [..., n, n]`` batched like ``actions [..., T, m]``;
+    returns means ``[..., T + 1, n]`` and factors ``[..., T + 1, n, n]``.
+    """
     means, trils = [mean], [scale_tril]
     for action in actions.unbind(-2):
         mean, scale_tril = propagator.propagate(mean, scale_tril, action, dynamics)

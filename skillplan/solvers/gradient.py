@@ -59,7 +59,7 @@ def central_jacobian(fn: Callable[[Tensor], Tensor], x: Tensor) -> tuple[Tensor,
     return out[0], ((4 * near - far) / 3).permute(1, 2, 0)
 
 
-class _Derivatives:
+class Derivatives:
     """Objective and constraints at ``x`` (forward pass only), and their derivatives.
 
     Values and derivatives are cached per point: SciPy asks for the objective,
@@ -178,7 +178,7 @@ class GradientSolver(Solver):
                 problem, init.detach(), self.backend, self.iterations, self.tolerance
             )
             return SolverResult(problem.clip(actions), costs, evaluations, status)
-        d = _Derivatives(problem, self.derivatives)
+        d = Derivatives(problem, self.derivatives)
         x0 = init.detach().double().flatten().numpy()
         bounds = None
         if problem.action_bounds is not None:

@@ -13,11 +13,11 @@ from skillplan.skills.plan.planner import (
     PlannerConfig,
     SkillPlan,
     SkillPlanner,
-    _shortest_good_enough,
+    shortest_good_enough,
 )
 from skillplan.skills.plan.pushes import PushGeometry
 from skillplan.skills.plan.solve import DEFAULT_MODEL
-from skillplan.skills.sim.sampling import PushSampling, _place
+from skillplan.skills.sim.sampling import PushSampling, place_object
 from skillplan.solvers import CoordinateSearch
 
 NO_BOXES = (torch.zeros(0, 3, dtype=torch.float64), torch.zeros(0, 3, dtype=torch.float64))
@@ -34,7 +34,7 @@ def pushes(geometry) -> PushGeometry:
 
 
 def mean_pose(geometry: ObjectGeometry) -> torch.Tensor:
-    return torch.from_numpy(_place(geometry, 0, np.array([0.66, 0.0]), np.pi / 2))
+    return torch.from_numpy(place_object(geometry, 0, np.array([0.66, 0.0]), np.pi / 2))
 
 
 class Slide:
@@ -253,11 +253,11 @@ def test_shortest_good_enough_plan():
         return SkillPlan(torch.zeros(steps, 5), 0.0, 0.0, success, cost, None, None)  # type: ignore[arg-type]
 
     one, two, three = plan(1, 0.95, 3.0), plan(2, 0.97, -1.0), plan(3, 0.99, -2.0)
-    assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.02) is one
+    assert shortest_good_enough([one, two, three], accept=0.9, tolerance=0.02) is one
     # none reaches accept: the shortest within tolerance of the best success, whatever the cost
     one, two, three = plan(1, 0.54, -6.6), plan(2, 0.88, -4.7), plan(3, 0.89, -4.0)
-    assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.02) is two
-    assert _shortest_good_enough([one, two, three], accept=0.9, tolerance=0.0) is three
+    assert shortest_good_enough([one, two, three], accept=0.9, tolerance=0.02) is two
+    assert shortest_good_enough([one, two, three], accept=0.9, tolerance=0.0) is three
 
 
 def test_one_planning_stack():

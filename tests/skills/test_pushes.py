@@ -16,7 +16,7 @@ from skillplan.skills.plan.costs import (
     pose_penetration,
 )
 from skillplan.skills.plan.pushes import PushGeometry
-from skillplan.skills.sim.sampling import PushSampling, _Frame, _place, _segment
+from skillplan.skills.sim.sampling import ObjectFrame, PushSampling, place_object, push_segment
 
 RADIUS = 0.01
 
@@ -34,7 +34,7 @@ def pushes(geometry) -> PushGeometry:
 def random_poses(geometry: ObjectGeometry, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack(
         [
-            _place(
+            place_object(
                 geometry, int(rng.integers(3)), rng.uniform(-1, 1, 2), rng.uniform(-np.pi, np.pi)
             )
             for _ in range(n)
@@ -43,7 +43,7 @@ def random_poses(geometry: ObjectGeometry, n: int, rng: np.random.Generator) -> 
 
 
 def test_segment_matches_the_collectors_layout(geometry, pushes):
-    """Batched torch layout == sampling._segment (NumPy) with the same height and offset."""
+    """Batched torch layout == sampling.push_segment (NumPy) with the same height and offset."""
     rng = np.random.default_rng(0)
     s = PushSampling()
     poses = random_poses(geometry, 50, rng)
@@ -51,13 +51,13 @@ def test_segment_matches_the_collectors_layout(geometry, pushes):
     theta = rng.uniform(low, high, (50, 5))
     start, end, quat = pushes.segment(torch.from_numpy(poses), torch.from_numpy(theta))
     for i in range(50):
-        frame = _Frame.at(geometry, poses[i])
+        frame = ObjectFrame.at(geometry, poses[i])
         yaw, h, off, clearance, travel = theta[i]
         n = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
         half_width = float(np.abs(frame.rel @ n).max()) + RADIUS
         lo = RADIUS + s.height_margin
         height = lo + (max(lo, s.height_overshoot * frame.top) - lo) * h
-        a, b = _segment(
+        a, b = push_segment(
             frame, yaw, height, off * s.lateral_overshoot * half_width, clearance, travel, RADIUS
         )
         np.testing.assert_allclose(start[i].numpy(), a, atol=1e-12)
@@ -172,10 +172,11 @@ def brute_object(verts, centers, halves):
 def test_pre_checked_penetration_equals_the_full_computation(geometry, pushes):
     """Random hulls and paths around a dense cabinet: the bounding-box pre-checks skip
     only what cannot touch a box (some near, some far, some touching a face exactly)."""
-    from skillplan.skills.plan.solve import _box_tensors
     from skillplan.skills.scenes.cabinet import load_scene
 
-    centers, halves = _box_tensors(load_scene("cabinet-dense"))
+    boxes = load_scene("cabinet-dense").boxes()
+    centers = torch.tensor(np.stack([b.center for b in boxes]), dtype=torch.float64)
+    halves = torch.tensor(np.stack([b.half_extents for b in boxes]), dtype=torch.float64)
     gen = torch.Generator().manual_seed(0)
     lo, hi = centers.amin(0) - 0.2, centers.amax(0) + 0.2
     n = 4000

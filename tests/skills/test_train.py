@@ -177,7 +177,7 @@ def test_corrupt_dataset_error_is_the_dataset_modules():
 def test_the_cards_collect_command_regenerates_a_focused_dataset(tmp_path: Path):
     import shlex
 
-    from skillplan.cli.train import _collect_command
+    from skillplan.cli.train import collect_command
     from skillplan.skills.data.dataset import read_manifest
 
     runner = CliRunner()
@@ -185,7 +185,7 @@ def test_the_cards_collect_command_regenerates_a_focused_dataset(tmp_path: Path)
     args = ["collect", "--out", str(first), "--pushes", "12", "--shard-size", "6"]
     result = runner.invoke(app, [*args, "--focus", "0.5", "--workers", "1", "--no-progress"])
     assert result.exit_code == 0, result.output
-    command = _collect_command(read_manifest(first), second)
+    command = collect_command(read_manifest(first), second)
     assert command.endswith("--focus 0.5")
     argv = shlex.split(command)[1:]  # drop the program name
     result = runner.invoke(app, [*argv, "--workers", "1", "--no-progress"])

@@ -44,7 +44,7 @@ def check_task(module: ModuleType, config: Any, required: tuple[str, ...], seed:
     return report
 
 
-_CLI_ERRORS_SCRIPT = """
+CLI_ERRORS_SCRIPT = """
 import contextlib, io, json, sys
 from skillplan.cli import main
 out = []
@@ -67,7 +67,7 @@ def check_cli_errors(command: list[str], cases: list[list[str]]) -> None:
 
     Runs the real console entry point (``skillplan.cli.main``) in one subprocess.
     """
-    script = _CLI_ERRORS_SCRIPT.format(cases=cases, command=command)
+    script = CLI_ERRORS_SCRIPT.format(cases=cases, command=command)
     proc = subprocess.run(
         [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
     )

@@ -122,7 +122,7 @@ def test_dynamics_without_autograd_give_the_autograd_values() -> None:
 def test_central_difference_jacobian_matches_jacrev(goal: str, beta: float) -> None:
     """The solver's batched central differences against reverse-mode autograd at the
     paper's settings (369 x 90), at a route seed and a random point inside the bounds."""
-    from skillplan.solvers.gradient import _Derivatives
+    from skillplan.solvers.gradient import Derivatives
 
     config = dubins.Config(goal=goal, beta=beta)
     setup = dubins.build(config)
@@ -135,8 +135,8 @@ def test_central_difference_jacobian_matches_jacrev(goal: str, beta: float) -> N
     )
     for actions in (seed, noisy):
         x = actions.flatten().numpy()
-        exact = _Derivatives(problem, "jacrev").derivatives(x)
-        fast = _Derivatives(problem, "central").derivatives(x)
+        exact = Derivatives(problem, "jacrev").derivatives(x)
+        fast = Derivatives(problem, "central").derivatives(x)
         assert exact.shape == fast.shape == (1 + 8 * (config.horizon + 1), 2 * config.horizon)
         assert np.abs(fast - exact).max() <= 1e-8 * np.abs(exact).max()
         assert np.abs(fast[0] - exact[0]).max() <= 1e-8 * np.abs(exact[0]).max()  # the gradient

@@ -56,8 +56,8 @@ from skillplan.skills.data.dataset import (
     shard_split,
     stale_temp_files,
     verify_dataset,
+    write_shard,
 )
-from skillplan.skills.data.dataset import write_shard as _write_shard
 from skillplan.skills.data.simulate import run_bare, run_jobs
 from skillplan.skills.objects.files import load_mesh, write_exact_obj, write_object_toml
 from skillplan.skills.objects.geometry import ObjectGeometry
@@ -308,7 +308,7 @@ def _simulate_into(
     ) as bar:
         jobs = [dataclasses.replace(spec.job(k), fast=fast) for k in todo]
         for k, cols in run_jobs(spec.scene, jobs, min(workers, max(len(todo), 1)), backend):
-            done[k] = _write_shard(root, k, cols, fp)
+            done[k] = write_shard(root, k, cols, fp)
             atomic_write_json(root / MANIFEST, _manifest(spec, fp, done))
             bar.update(len(spec.shard_range(k)))
 

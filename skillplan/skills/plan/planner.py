@@ -53,7 +53,7 @@ from skillplan.skills.plan.problem import (
 from skillplan.skills.plan.pushes import THETA_NAMES, PushGeometry
 from skillplan.solvers import CEM, MPPI, CoordinateSearch, Solver
 
-__all__ = ["PlannerConfig", "SkillPlan", "SkillPlanner"]
+__all__ = ["PlannerConfig", "SkillPlan", "SkillPlanner", "shortest_good_enough"]
 
 
 @dataclass
@@ -108,7 +108,7 @@ class SkillPlan:
         return out
 
 
-def _shortest_good_enough(plans: list[SkillPlan], accept: float, tolerance: float) -> SkillPlan:
+def shortest_good_enough(plans: list[SkillPlan], accept: float, tolerance: float) -> SkillPlan:
     """The shortest plan predicted to succeed ``>= accept``, or else the shortest whose
     predicted success is within ``tolerance`` of the best (``plans`` are ordered by length)."""
     for plan in plans:
@@ -298,7 +298,7 @@ class SkillPlanner:
             plans.append(kept)
             if kept.predicted_success >= c.accept:
                 break
-        chosen = _shortest_good_enough(plans, c.accept, c.tolerance)
+        chosen = shortest_good_enough(plans, c.accept, c.tolerance)
         chosen.tried = tried
         chosen.wall_time_s = time.perf_counter() - start
         chosen.seed = int(seed)

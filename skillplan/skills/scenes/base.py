@@ -34,7 +34,7 @@ from skillplan._schema import Field
 from skillplan.skills.objects.files import ObjectSpec, load_object, names_shipped_object
 from skillplan.skills.objects.geometry import ObjectGeometry
 from skillplan.skills.scenes.boxes import Box, Obstacles, hull_points
-from skillplan.skills.sim.sampling import _place
+from skillplan.skills.sim.sampling import place_object
 
 __all__ = ["COMMON_SCHEMA", "MAX_GOAL_SAMPLES", "ROOM", "SceneBase", "common_fields"]
 
@@ -155,7 +155,7 @@ class SceneBase(abc.ABC):
         centre of mass above ``object_position``, resting on the counter.
         """
         index = self.resting_index(geometry)
-        return _place(geometry, index, self.object_position, self.object_yaw)
+        return place_object(geometry, index, self.object_position, self.object_yaw)
 
     def contains(
         self, poses: ArrayLike, geometry: ObjectGeometry, index: int | None = None

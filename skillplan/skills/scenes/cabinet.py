@@ -48,7 +48,7 @@ optional, unknown keys and tables are errors; lengths in metres)::
                              # samples are never tilted)
 
 Positions of the object are those of its centre of mass (the construction of the
-push collector, :func:`skillplan.skills.sim.sampling._place`); poses ``[..., 7]`` are
+push collector, :func:`skillplan.skills.sim.sampling.place_object`); poses ``[..., 7]`` are
 those of the object frame (origin at the bottle's bottom centre), quaternion xyzw.
 """
 

@@ -35,13 +35,16 @@ from skillplan.skills.objects.poses import to_object_frame as to_object_frame
 from skillplan.skills.sim.push_sampling import PushSampling
 
 __all__ = [
+    "ObjectFrame",
     "PushSample",
     "PushSampling",
     "draw_noop_candidate",
     "object_frame_at",
+    "place_object",
     "principal_yaws",
     "push_from_object_frame",
     "push_seed",
+    "push_segment",
     "randomized_push",
     "sample_push",
     "to_object_frame",
@@ -93,7 +96,7 @@ def push_seed(dataset_seed: int, index: int) -> int:
 
 
 @dataclass(frozen=True, eq=False)
-class _Frame:
+class ObjectFrame:
     """The object at a pose: where its centre of mass is and how far its hull extends."""
 
     center: NDArray[np.float64]  # [3] centre of mass (world)
@@ -101,14 +104,17 @@ class _Frame:
     top: float  # height of the highest hull point above the counter
 
     @classmethod
-    def at(cls, geometry: ObjectGeometry, pose: NDArray[np.float64]) -> _Frame:
+    def at(cls, geometry: ObjectGeometry, pose: NDArray[np.float64]) -> ObjectFrame:
+        """The frame of ``geometry`` at world ``pose`` ``[7]``."""
         rot = quat_to_matrix(pose[3:])
         center = pose[:3] + rot @ geometry.center_mass
         rel = (geometry.hull_vertices - geometry.center_mass) @ rot.T
         return cls(center=center, rel=rel, top=float((center[2] + rel[:, 2]).max()))
 
 
-def _place(geometry: ObjectGeometry, resting: int, xy: NDArray, yaw: float) -> NDArray[np.float64]:
+def place_object(
+    geometry: ObjectGeometry, resting: int, xy: NDArray, yaw: float
+) -> NDArray[np.float64]:
     """World pose ``[7]`` of the object resting in pose ``resting`` with its COM above ``xy``."""
     rest = geometry.poses[resting]
     quat = quat_multiply(yaw_quaternion(yaw), rest.quaternion)
@@ -116,8 +122,8 @@ def _place(geometry: ObjectGeometry, resting: int, xy: NDArray, yaw: float) -> N
     return np.concatenate([[xy[0] - com[0], xy[1] - com[1], rest.height], quat])
 
 
-def _segment(
-    frame: _Frame,
+def push_segment(
+    frame: ObjectFrame,
     yaw: float,
     height: float,
     offset: float,
@@ -125,7 +131,12 @@ def _segment(
     travel: float,
     radius: float,
 ) -> tuple[NDArray, NDArray]:
-    """Start and end points of a push of world yaw ``yaw`` aimed across the object's extent."""
+    """Start and end points ``[3]`` of a push of world yaw ``yaw`` across the object's extent.
+
+    The pusher (radius ``radius``) starts ``clearance`` behind the object's hull along
+    the push direction, ``offset`` to its left, at ``height``, and travels
+    ``clearance + travel``.
+    """
     u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     n = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
     back = float((-(frame.rel @ u)).max())
@@ -136,7 +147,7 @@ def _segment(
 
 def _draw_push(
     rng: np.random.Generator,
-    frame: _Frame,
+    frame: ObjectFrame,
     s: PushSampling,
     radius: float,
     yaw: float | None = None,
@@ -172,7 +183,7 @@ def principal_yaws(geometry: ObjectGeometry, resting: int) -> NDArray[np.float64
 
 def _draw_pose_and_push(
     rng: np.random.Generator, geometry: ObjectGeometry, s: PushSampling, radius: float
-) -> tuple[int, NDArray[np.float64], _Frame, tuple[float, float, float, float, float]]:
+) -> tuple[int, NDArray[np.float64], ObjectFrame, tuple[float, float, float, float, float]]:
     """Resting pose index, world pose, its frame and the push parameters of one push.
 
     With ``focus > 0`` one more uniform decides whether the push is focused (see
@@ -185,17 +196,17 @@ def _draw_pose_and_push(
         yaw = rng.uniform(-1.0, 1.0) * np.deg2rad(s.direction_range_deg)
         axis = principal_yaws(geometry, resting)[rng.integers(4)]
         turn = rng.uniform(-1.0, 1.0) * np.deg2rad(s.focus_angle_deg)
-        pose = _place(geometry, resting, xy, float(yaw - axis - turn))
-        frame = _Frame.at(geometry, pose)
+        pose = place_object(geometry, resting, xy, float(yaw - axis - turn))
+        frame = ObjectFrame.at(geometry, pose)
         return resting, pose, frame, _draw_push(rng, frame, s, radius, yaw, s.focus_offset)
-    pose = _place(geometry, resting, xy, rng.uniform(-np.pi, np.pi))
-    frame = _Frame.at(geometry, pose)
+    pose = place_object(geometry, resting, xy, rng.uniform(-np.pi, np.pi))
+    frame = ObjectFrame.at(geometry, pose)
     return resting, pose, frame, _draw_push(rng, frame, s, radius)
 
 
-def object_frame_at(geometry: ObjectGeometry, pose: NDArray[np.float64]) -> _Frame:
+def object_frame_at(geometry: ObjectGeometry, pose: NDArray[np.float64]) -> ObjectFrame:
     """The object's extent at world ``pose`` ``[7]`` (input to :func:`draw_noop_candidate`)."""
-    return _Frame.at(geometry, pose)
+    return ObjectFrame.at(geometry, pose)
 
 
 def push_from_object_frame(
@@ -329,7 +340,7 @@ def sample_push(
     rng = np.random.default_rng(seed)
     resting, pose, frame, drawn = _draw_pose_and_push(rng, geometry, s, pusher_radius)
     yaw, height, offset, clearance, travel = drawn
-    start, end = _segment(frame, yaw, height, offset, clearance, travel, pusher_radius)
+    start, end = push_segment(frame, yaw, height, offset, clearance, travel, pusher_radius)
     if execution is not None:
         rng = np.random.default_rng([int(seed), 3, int(execution)])
     counter_friction = rng.uniform(*s.counter_friction)
@@ -338,7 +349,9 @@ def sample_push(
     e_height = max(pusher_radius, height + s.noise_height * rng.standard_normal())
     e_offset = offset + s.noise_lateral * rng.standard_normal()
     speed = s.speed * rng.uniform(1.0 - s.noise_speed, 1.0 + s.noise_speed)
-    e_start, e_end = _segment(frame, e_yaw, e_height, e_offset, clearance, travel, pusher_radius)
+    e_start, e_end = push_segment(
+        frame, e_yaw, e_height, e_offset, clearance, travel, pusher_radius
+    )
     return PushSample(
         seed=int(seed),
         resting=resting,
@@ -358,7 +371,7 @@ def sample_push(
 
 def draw_noop_candidate(
     rng: np.random.Generator,
-    frame: _Frame,
+    frame: ObjectFrame,
     sampling: PushSampling,
     pusher_radius: float,
     near: bool,
@@ -373,7 +386,7 @@ def draw_noop_candidate(
     s = sampling
     if near:
         yaw, height, offset, clearance, travel = _draw_push(rng, frame, s, pusher_radius)
-        start, end = _segment(frame, yaw, height, offset, clearance, travel, pusher_radius)
+        start, end = push_segment(frame, yaw, height, offset, clearance, travel, pusher_radius)
     else:
         yaw = rng.uniform(-1.0, 1.0) * np.deg2rad(s.direction_range_deg)
         radius, angle = s.noop_radius * np.sqrt(rng.uniform()), rng.uniform(-np.pi, np.pi)
