@@ -193,3 +193,72 @@ def test_the_graph_is_read():
     assert "skillplan.skills.plan.problem" in GRAPH["skillplan.skills.plan.planner"]
     assert "skillplan.skills.objects.geometry" in GRAPH["skillplan.skills.scenes.goals"]
     assert frozenset({"skillplan.cli", "skillplan.cli.bench"}) in _cycles()
+
+
+ROOT = PACKAGE.parent
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def _is_module(dotted: str) -> bool:
+    """Whether ``dotted`` names a module or package of this repository."""
+    path = ROOT.joinpath(*dotted.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+
+
+def _private_imports(source: str, name: str, is_init: bool) -> list[str]:
+    """``from M import _x`` in the source of module ``name``, and ``from M import x as _x``
+    where ``M.x`` is not a module (binding a module to a private name, as the CLI
+    registers its commands, is fine); a package's ``__init__`` may take any name from
+    its own submodules."""
+    package = name if is_init else name.rpartition(".")[0]
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.ImportFrom) or node.module == "__future__":
+            continue
+        base = node.module or ""
+        if node.level:
+            parent = package.split(".")[: len(package.split(".")) - node.level + 1]
+            base = ".".join(parent + ([node.module] if node.module else []))
+        if is_init and base.startswith(f"{package}."):
+            continue
+        for alias in node.names:
+            aliased = alias.asname is not None and _is_private(alias.asname)
+            if _is_private(alias.name) or (aliased and not _is_module(f"{base}.{alias.name}")):
+                found.append(f"{name}:{node.lineno}: from {base} import {alias.name}")
+    return found
+
+
+def test_no_private_name_is_imported_across_modules():
+    """A name with one leading underscore stays in its module: one that another module
+    needs is public (in its module's ``__all__``), or lives where it is used."""
+    found = []
+    for path in sorted([*PACKAGE.rglob("*.py"), *(ROOT / "tests").rglob("*.py")]):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        is_init = parts[-1] == "__init__"
+        name = ".".join(parts[:-1] if is_init else parts)
+        found += _private_imports(path.read_text(), name, is_init)
+    assert not found, "\n".join(found)
+
+
+def test_the_private_import_check_sees_one():
+    """The check flags a private name, a function bound to a private name and a relative
+    import, and lets a module bound to a private name and an ``__init__`` re-export pass."""
+    source = (
+        "from __future__ import annotations\n"
+        "from skillplan.skills.sim.sampling import _secret\n"
+        "from skillplan.skills.data.dataset import write_shard as _write\n"
+        "from ._truncated_1d import _hidden\n"
+        "from skillplan.cli import bench as _bench\n"
+    )
+    found = _private_imports(source, "skillplan.distributions.truncated", is_init=False)
+    assert [f.split(": ", 1)[1] for f in found] == [
+        "from skillplan.skills.sim.sampling import _secret",
+        "from skillplan.skills.data.dataset import write_shard",
+        "from skillplan.distributions._truncated_1d import _hidden",
+    ]
+    reexport = "from skillplan.viz._checks import _lift\n"
+    assert _private_imports(reexport, "skillplan.viz", is_init=True) == []
+    assert _private_imports(reexport, "skillplan.viz.beliefs", is_init=False)
