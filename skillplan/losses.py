@@ -304,10 +304,10 @@ def _ce_moments_gaussian(a: Distribution, b: Gaussian) -> Tensor | Any:
     n = b.event_shape[0]
     if mean_a.shape[-1] != n:
         raise ValueError(f"event sizes differ: {mean_a.shape[-1]} vs {n}")
-    L = b._unbroadcasted_scale_tril  # broadcasts in the solves; never expanded
+    L = b.factor  # broadcasts in the solves; never expanded
     maha = _solve_rows(L, (mean_a - b.loc).unsqueeze(-2))
     if isinstance(a, Gaussian):  # tr(S^-1 A A^T) = ||L^-1 A||_F^2 = ||A^T L^-T||_F^2
-        root = _solve_rows(L, _compact(a._unbroadcasted_scale_tril, 2).mT)
+        root = _solve_rows(L, _compact(a.factor, 2).mT)
         trace = root.pow(2).sum((-2, -1))
     else:  # tr(L^-T L^-1 C) without a square root of C (C may be singular: Dirac)
         assert cov_a is not None

@@ -436,3 +436,21 @@ def test_batch_last_kernel_reports_nan_dynamics(monkeypatch):
     with torch.no_grad(), pytest.raises(ValueError, match="NaN"):
         rollout(belief, actions, NaNAfterTwo())
     assert calls == [False]
+
+
+def test_a_fast_path_belief_keeps_its_factor_and_log_density():
+    """A belief built without validation (the rollout's hot path) against SciPy's density
+    and against the same belief built through the checked constructor."""
+    from scipy.stats import multivariate_normal
+
+    gen = torch.Generator().manual_seed(4)
+    a = torch.randn(3, 3, generator=gen, dtype=D)
+    tril = torch.linalg.cholesky(a @ a.T + 0.5 * torch.eye(3, dtype=D)).expand(4, 3, 3)
+    mean, x = torch.randn(2, 4, 3, generator=gen, dtype=D)
+    fast = GaussianBelief(mean, tril, validate_args=False)
+    checked = GaussianBelief(mean, tril.contiguous())
+    assert fast.factor is tril
+    cov = (tril @ tril.mT).numpy()
+    expected = [multivariate_normal(mean[i].numpy(), cov[i]).logpdf(x[i].numpy()) for i in range(4)]
+    np.testing.assert_allclose(fast.log_prob(x).numpy(), expected, rtol=1e-12)
+    torch.testing.assert_close(fast.log_prob(x), checked.log_prob(x), rtol=1e-14, atol=0)

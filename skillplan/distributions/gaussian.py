@@ -30,9 +30,15 @@ class Gaussian(MultivariateNormal):
         scale_tril: ``[..., n, n]``.
         validate_args: check the parameters (default ``True``); internal hot
             paths pass ``False`` for factors they produced themselves.
+
+    Attributes:
+        factor: the lower Cholesky factor ``[..., n, n]`` as given (or computed from the
+            covariance), not broadcast to the batch shape, so that work on a factor
+            shared across the batch is done once (``scale_tril`` is its broadcast view).
     """
 
     support_is_finite = False
+    factor: Tensor
 
     def __init__(
         self,
@@ -51,9 +57,16 @@ class Gaussian(MultivariateNormal):
             else:
                 assert scale_tril is not None
                 check_scale_tril("scale_tril", scale_tril, n)
-        super().__init__(
-            loc, covariance_matrix=covariance_matrix, scale_tril=scale_tril, validate_args=False
-        )
+        if scale_tril is None:
+            assert covariance_matrix is not None
+            # the factorisation MultivariateNormal would do, kept; the covariance is the given one
+            factor = torch.linalg.cholesky(covariance_matrix)
+            super().__init__(loc, scale_tril=factor, validate_args=False)
+            self.covariance_matrix = covariance_matrix.expand(self.batch_shape + factor.shape[-2:])
+        else:
+            factor = scale_tril
+            super().__init__(loc, scale_tril=factor, validate_args=False)
+        self.factor = factor
         self._check_values = validate_args is not False
 
     def log_prob(self, value: Tensor) -> Tensor:
@@ -65,14 +78,14 @@ class Gaussian(MultivariateNormal):
 
     def sigma_points(self, beta: float | None = None) -> tuple[Tensor, Tensor]:
         """Sigma points ``[..., 2n + 1, n]`` and weights ``[2n + 1]``; see :func:`sigma_points`."""
-        return sigma_points(self.loc, self._unbroadcasted_scale_tril, beta)
+        return sigma_points(self.loc, self.factor, beta)
 
     def expand(self, batch_shape: Shape, _instance: Distribution | None = None) -> Gaussian:
         shape = torch.Size(batch_shape)
         n = self.event_shape[0]
         return Gaussian(
             self.loc.expand(*shape, n),
-            scale_tril=self._unbroadcasted_scale_tril.expand(*shape, n, n),
+            scale_tril=self.factor.expand(*shape, n, n),
             validate_args=False,
         )
 

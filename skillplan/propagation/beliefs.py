@@ -26,9 +26,11 @@ class GaussianBelief(Gaussian):
     def __init__(self, mean: Tensor, scale_tril: Tensor, validate_args: bool | None = None) -> None:
         if validate_args is False and mean.shape[:-1] == scale_tril.shape[:-2]:
             # hot path (every rollout step builds one): shapes already agree, so skip
-            # MultivariateNormal's broadcasting, which costs ~0.5 ms per construction
+            # MultivariateNormal's broadcasting, which costs ~0.5 ms per construction; its
+            # methods read the factor under the name its __init__ gives it
             self.loc = mean
-            self.scale_tril = self._unbroadcasted_scale_tril = scale_tril
+            self.scale_tril = self.factor = self._unbroadcasted_scale_tril = scale_tril
+            self._check_values = False
             Distribution.__init__(self, mean.shape[:-1], mean.shape[-1:], validate_args=False)
             return
         super().__init__(mean, scale_tril=scale_tril, validate_args=validate_args)

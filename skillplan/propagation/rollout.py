@@ -93,7 +93,7 @@ def rollout(
     batch = actions.shape[:-2]
     n = belief0.event_shape[0]
     mean = belief0.loc.expand(*batch, n)
-    tril = belief0._unbroadcasted_scale_tril.expand(*batch, n, n)
+    tril = belief0.factor.expand(*batch, n, n)
     moments = getattr(propagator, "rollout_moments", None)
     if moments is not None:
         means, trils = moments(mean, tril, actions, dynamics)

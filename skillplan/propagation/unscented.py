@@ -122,7 +122,7 @@ class UnscentedTransform:
 
     def sigma_points(self, belief: Gaussian) -> tuple[Tensor, Tensor]:
         """Sigma points of a :class:`Gaussian` belief (see :meth:`points`)."""
-        return self.points(belief.loc, belief._unbroadcasted_scale_tril)
+        return self.points(belief.loc, belief.factor)
 
     def transform(self, points: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
         """Mean ``[..., d]`` and covariance ``[..., d, d]`` of moved ``points [..., P, d]``
@@ -194,7 +194,7 @@ class UnscentedTransform:
 
     def step(self, belief: Gaussian, action: Tensor, dynamics: Dynamics) -> GaussianBelief:
         """Propagate a :class:`Gaussian` belief one step."""
-        mean, tril = self.propagate(belief.loc, belief._unbroadcasted_scale_tril, action, dynamics)
+        mean, tril = self.propagate(belief.loc, belief.factor, action, dynamics)
         return GaussianBelief(mean, tril, validate_args=False)
 
 

@@ -64,7 +64,7 @@ class MultipleShooting:
         self.d = self.n + len(self.rows)
         belief = problem.initial_belief
         assert isinstance(belief, Gaussian)  # not particles, checked above
-        self.x0 = self.pack(belief.mean, belief._unbroadcasted_scale_tril)  # [d]
+        self.x0 = self.pack(belief.mean, belief.factor)  # [d]
         self.num_vars = self.T * (self.m + self.d)
 
     def pack(self, mean: Tensor, tril: Tensor) -> Tensor:

@@ -49,7 +49,7 @@ class PalmGoalDensity:
         self.robot, self.fk = robot, BatchLastFK(robot)
         comps, dtype, device = goal.components, robot.dtype, robot.device
         gauss, bingham = comps.position, comps.orientation
-        L = gauss._unbroadcasted_scale_tril.expand(goal.num_components, 3, 3)
+        L = gauss.factor.expand(goal.num_components, 3, 3)
         eye = torch.eye(3, dtype=L.dtype, device=L.device).expand_as(L)
         L_inv = torch.linalg.solve_triangular(L, eye, upper=False)  # [K, 3, 3]
         self.whiten = L_inv.reshape(-1, 3).to(dtype)  # [3K, 3]

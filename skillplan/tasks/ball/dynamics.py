@@ -221,7 +221,7 @@ class LaunchProblem(Problem):
         )
         self.ball, self.segment, self.steps = dynamics, segment, steps
         self.aim = None if aim is None else aim.to(dtype)
-        self.launch_tril = nominal._unbroadcasted_scale_tril
+        self.launch_tril = nominal.factor
         self.action_dim = LAUNCH_DIM
         bound = torch.tensor([1.0, max_speed, max_speed], dtype=dtype)
         self.action_bounds = self._check_bounds((-bound, bound))

@@ -115,7 +115,7 @@ class Outcome:
 def _sample_gaussian(g: Gaussian, n: int, generator: torch.Generator) -> Tensor:
     """``n`` draws ``[n, d]`` of ``g`` from ``generator``."""
     eps = torch.randn(n, g.event_shape[0], generator=generator, dtype=g.loc.dtype)
-    return g.loc + eps @ g._unbroadcasted_scale_tril.mT
+    return g.loc + eps @ g.factor.mT
 
 
 def plan_and_evaluate(config: Config, *, seed: int = 0, progress: bool = False) -> Outcome:
