@@ -87,3 +87,21 @@ def test_gitignore_lists_no_tracked_file():
         check=True,
     ).stdout.split()
     assert ignored == []
+
+
+def test_the_python_version_agrees_across_pyproject_and_readme():
+    """``requires-python``, the classifiers, the tools' target and the README name one
+    minimum version; it is the one whose standard library has ``tomllib``."""
+    import re
+    import tomllib
+
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    minimum = pyproject["project"]["requires-python"].removeprefix(">=")
+    assert minimum == "3.11"  # tomllib is in the standard library from 3.11
+    classifiers = pyproject["project"]["classifiers"]
+    versions = [c.rsplit(" :: ", 1)[1] for c in classifiers if re.search(r":: 3\.\d+$", c)]
+    assert min(versions, key=lambda v: tuple(map(int, v.split(".")))) == minimum
+    assert pyproject["tool"]["ruff"]["target-version"] == "py" + minimum.replace(".", "")
+    assert pyproject["tool"]["mypy"]["python_version"] == minimum
+    assert f"Python {minimum} or newer" in README
+    assert f'`requires-python = ">={minimum}"`' in README
