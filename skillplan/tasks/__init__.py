@@ -5,8 +5,8 @@ Every task module follows one contract, which ``tests/tasks/check.py`` checks:
 - ``Config``: a frozen dataclass whose defaults are the paper's settings
   (appendix D tables); ``Config.reduced()`` gives a fast setting for tests.
 - ``run(config, *, seed=0, rerun=None, progress=False) -> dict``: plans (and
-  evaluates) the task, returns a JSON-serialisable report with the keys of
-  ``DESIGN.md`` plus ``seed`` and ``config``; ``rerun`` is an ``.rrd`` path.
+  evaluates) the task, returns a JSON-serialisable report with the keys its
+  test in ``tests/tasks/`` requires plus ``seed`` and ``config``; ``rerun`` is an ``.rrd`` path.
   Same seed, same report (wall times aside). Bad input raises ``ValueError``.
 - ``benchmark(quick=False) -> dict``: timings for ``skillplan bench plan``.
 """

@@ -59,7 +59,7 @@ __all__ = [
 
 
 def summarize(outcome: Outcome, config: Config, seed: int, wall_time_s: float) -> dict[str, Any]:
-    """The JSON report: DESIGN.md keys plus amplifier distances and the plans."""
+    """The JSON report: the keys ``tests/tasks/test_ball.py`` asks for, amplifiers, plans."""
     scene = Scene.from_config(config)
     amp = scene.dynamics.amplifier
     path_dist = amp.distance(outcome.mean_paths).amin(-1)  # [P]

@@ -182,7 +182,7 @@ def run(
     progress: bool = False,
     figure: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
-    """Plan the Dubins task and report (keys of DESIGN.md plus diagnostics).
+    """Plan the Dubins task and report (the keys ``tests/tasks/test_dubins.py`` requires, and more).
 
     Args:
         config: settings (validated on construction).

@@ -97,7 +97,7 @@ def _largest_std(cov: torch.Tensor) -> float:
 
 
 def summarize(episode: Episode, seed: int) -> dict[str, Any]:
-    """The report: ``DESIGN.md``'s keys plus tracking and obstacle figures.
+    """The report: the keys ``tests/tasks/test_intercept.py`` asks for, tracking, obstacles.
 
     ``intercept_step`` is the first ``k`` (actions executed) with the true
     agent-target distance ``<= capture_radius``; the ``tracking_*`` figures cover
