@@ -25,7 +25,14 @@ from skillplan.reproduce.experiments import EXPERIMENTS, SUMMARIES, plan_runs, r
 from skillplan.reproduce.table import COLUMNS, lookup, markdown_table
 
 ROOT = DATA_DIR.parent
-PAPER = Path("/work/shared/paper/planning-to-goal-distributions.tex")
+PAPER = (
+    Path(__file__).resolve().parents[1]
+    / ".."
+    / "shared"
+    / "paper"
+    / "planning-to-goal-distributions.tex"
+)
+"""The paper's source, where CI keeps it: ``../shared/paper/`` from the project root."""
 runner = CliRunner()
 
 
@@ -131,7 +138,9 @@ def test_every_experiment_has_runs_with_commands():
     assert all(set(needed) <= names for needed in SUMMARIES)
 
 
-@pytest.mark.skipif(not PAPER.exists(), reason="the paper's source is not on this machine")
+@pytest.mark.skipif(
+    not PAPER.exists(), reason=f"the paper's source is not at {PAPER.resolve()} (../shared/paper/)"
+)
 def test_paper_numbers_are_the_papers(tmp_path):
     """Every number quoted from the paper occurs in its source."""
     text = PAPER.read_text()
