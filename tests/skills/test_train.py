@@ -203,3 +203,27 @@ def test_the_evaluation_after_the_epochs_shows_its_phases(tmp_path: Path):
     assert "evaluate E.3 classes (re-executing middle pushes):" in shown
     assert re.search(r"evaluate fresh middle pushes \(PyBullet\): [1-9]\d* simulated pushes", shown)
     assert result.stdout.splitlines()[1] == f"checkpoint {out}, card {out.with_suffix('.json')}"
+
+
+def test_a_dataset_in_which_nothing_toppled_skips_the_e3_comparison():
+    """Without a toppling push the E.3 classes do not exist: the card says so, and the
+    held-out losses are those of the whole split in one batch."""
+    import dataclasses
+
+    from skillplan.skills.model.evaluate import NO_TOPPLE, evaluate
+    from skillplan.skills.model.fit import fit, load_training_data
+
+    data = load_training_data(SAMPLE)
+    toppled = ~data.train.noop & (data.train.initial_resting == 0) & (data.train.final_resting > 0)
+    assert bool(toppled.any())  # the sample does topple, so the subset below changes it
+    upright = dataclasses.replace(data, train=data.train.subset(~toppled))
+    fitted = fit(upright, SMALL, FAST, seed=0)
+    result = evaluate(fitted, upright, FAST, seed=0)
+    assert result.tipping_height_m is None
+    assert result.e3 == {"middle": NO_TOPPLE} and result.fresh == NO_TOPPLE
+    held = data.heldout
+    with torch.no_grad():
+        whole = fitted.model.loss(held.initial_pose, held.push, held.final_pose)
+    assert result.metrics["val_loss"] == pytest.approx(float(whole), rel=1e-6)
+    assert result.metrics["val_nll"] == result.metrics["val_loss"]
+    assert result.metrics["monitor_loss"] == min(fitted.history)
