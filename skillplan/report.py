@@ -1,6 +1,7 @@
 """The one kind of result every task's ``run`` and ``skillplan.skills.plan.solve.solve``
-return: :class:`Report`, a JSON-serialisable mapping of report keys (DESIGN.md, "Command
-line", lists the keys each command promises).
+return: :class:`Report`, a JSON-serialisable mapping of report keys (the tests of each
+task, ``tests/tasks/test_*.py``, and ``tests/skills/test_solve.py`` hold the keys each
+promises).
 
 Plumbing (layer 0): neither torch nor NumPy at import.
 """

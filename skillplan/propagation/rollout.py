@@ -21,7 +21,7 @@ from skillplan.propagation.dynamics import Dynamics
 from skillplan.propagation.unscented import (
     Propagator,
     UnscentedTransform,
-    _stepwise,
+    stepwise_rollout,
 )
 
 
@@ -93,12 +93,12 @@ def rollout(
     batch = actions.shape[:-2]
     n = belief0.event_shape[0]
     mean = belief0.loc.expand(*batch, n)
-    tril = belief0._unbroadcasted_scale_tril.expand(*batch, n, n)
+    tril = belief0.factor.expand(*batch, n, n)
     moments = getattr(propagator, "rollout_moments", None)
     if moments is not None:
         means, trils = moments(mean, tril, actions, dynamics)
     else:
-        means, trils = _stepwise(propagator, mean, tril, actions, dynamics)
+        means, trils = stepwise_rollout(propagator, mean, tril, actions, dynamics)
     return BeliefTrajectory(means, trils, propagator)
 
 

@@ -179,7 +179,7 @@ def run(
     progress: bool = False,
     figure: str | os.PathLike[str] | None = None,
 ) -> Report:
-    """Plan the Dubins task and report (keys of DESIGN.md plus diagnostics).
+    """Plan the Dubins task and report (the keys ``tests/tasks/test_dubins.py`` requires).
 
     Args:
         config: settings (validated on construction).
