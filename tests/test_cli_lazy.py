@@ -119,7 +119,7 @@ def _cases(tmp: Path) -> list[tuple[list[str], str]]:
         ),
         (
             ["solve", "--particles", str(10**9)],
-            "samples x particles = 256000000000 exceeds 1048576 model evaluations per push "
+            "num_samples x particles = 256000000000 exceeds 1048576 model evaluations per push "
             "step (about 2.7 GB of network activations)",
         ),
         (

@@ -20,7 +20,12 @@ from scipy.stats import multivariate_normal
 
 from skillplan.propagation import Dynamics, chain_samples
 from skillplan.skills.model import se3
-from skillplan.skills.model.checkpoint import CHECKPOINT_FORMAT, load_model, save_model
+from skillplan.skills.model.checkpoint import (
+    CHECKPOINT_FORMAT,
+    canonical_header,
+    load_model,
+    save_model,
+)
 from skillplan.skills.model.networks import (
     MixtureDensityNetwork,
     ModelSpec,
@@ -258,6 +263,32 @@ def test_checkpoint_round_trip_uses_safetensors_only(tmp_path: Path, monkeypatch
     push = torch.cat([random_poses(8, 18), random_poses(8, 19)], -1).float()
     y = random_poses(8, 20).float()
     assert torch.equal(loaded.log_prob(x, push, y), model.log_prob(x, push, y))
+
+
+def test_checkpoint_bytes_do_not_depend_on_the_metadata_order(tmp_path: Path):
+    """safetensors writes the metadata in a per-process hash order; the saved file has its
+    header keys sorted, so the same model gives the same bytes (and card checksum)."""
+    import json
+
+    from safetensors.torch import load as st_load
+
+    model = small_model().float()
+    path = tmp_path / "m.safetensors"
+    save_model(model, path)
+    data = path.read_bytes()
+    size = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8 : 8 + size])
+    meta = header["__metadata__"]
+    assert list(meta) == sorted(meta) and list(header) == sorted(header)
+    # the same contents with the metadata in the other order: a different file, one canonical form
+    shuffled = {**header, "__metadata__": dict(reversed(list(meta.items())))}
+    text = json.dumps(shuffled, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)
+    other = len(text).to_bytes(8, "little") + text + data[8 + size :]
+    assert other != data and canonical_header(other) == data
+    tensors, again = st_load(other), st_load(data)
+    assert tensors.keys() == again.keys()
+    assert all(torch.equal(tensors[k], again[k]) for k in tensors)
 
 
 def test_checkpoint_of_another_architecture_is_named(tmp_path: Path):

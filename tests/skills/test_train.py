@@ -18,7 +18,8 @@ import skillplan.cli  # registers collect
 import skillplan.cli.train  # noqa: F401 - registers train
 from skillplan._paths import TRAINING_DIR
 from skillplan.cli.common import app
-from skillplan.skills.data.dataset import DatasetError, load_dataset, manifest_digest
+from skillplan.skills.data.dataset import DatasetError, manifest_digest
+from skillplan.skills.data.loader import load_dataset
 from skillplan.skills.model.checkpoint import load_model
 from skillplan.skills.model.networks import ModelSpec
 from skillplan.skills.model.train import TrainConfig, load_config, tipping_height, train

@@ -1,4 +1,5 @@
-"""Push datasets on disk: a manifest, sharded ``.npz`` files with checksums, a torch loader.
+"""Push datasets on disk: a manifest, sharded ``.npz`` files with checksums, read back as
+columns (the torch loader is :mod:`skillplan.skills.data.loader`).
 
 Layout of a dataset directory::
 
@@ -27,18 +28,14 @@ import hashlib
 import io
 import re
 import zipfile
-from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from skillplan._schema import Field, parse_table, read_json
 from skillplan.io import atomic_write_bytes
-
-if TYPE_CHECKING:
-    import torch
 
 __all__ = [
     "COLUMNS",
@@ -48,10 +45,8 @@ __all__ = [
     "OBJECT_MESH",
     "SCHEMA_VERSION",
     "DatasetError",
-    "PushDataset",
     "check_shard_list",
     "load_columns",
-    "load_dataset",
     "manifest_digest",
     "read_manifest",
     "read_shard",
@@ -331,65 +326,6 @@ def verify_dataset(directory: str | Path) -> dict[str, Any]:
     return {"rows": seen, "shards": len(entries), "pushes": manifest["pushes"]}
 
 
-@dataclass(frozen=True)
-class PushDataset:
-    """Push transitions as torch tensors (the input of the skill-effect models, Sec. 8.5).
-
-    Poses are ``[N, 7]`` = position + quaternion xyzw. ``push`` concatenates the
-    end-effector start and end poses in the initial object frame, ``[N, 14]``.
-
-    Attributes:
-        initial_pose: ``[N, 7]`` object pose before the push (world).
-        push: ``[N, 14]`` push parameters (start pose, end pose; object frame).
-        final_pose: ``[N, 7]`` object pose after the push (world).
-        noop: ``[N]`` bool, synthetic no-op rows (App. E.4).
-        push_height: ``[N]`` nominal push height above the counter (m).
-        initial_resting, final_resting: ``[N]`` int64 resting-pose indices
-            (0 upright, 1 front, 2 back; ``-1`` none).
-        settled: ``[N]`` bool.
-        seed, push_index, variant: ``[N]`` int64 provenance of each row.
-        manifest: the dataset manifest (dict).
-    """
-
-    initial_pose: torch.Tensor
-    push: torch.Tensor
-    final_pose: torch.Tensor
-    noop: torch.Tensor
-    push_height: torch.Tensor
-    initial_resting: torch.Tensor
-    final_resting: torch.Tensor
-    settled: torch.Tensor
-    seed: torch.Tensor
-    push_index: torch.Tensor
-    variant: torch.Tensor
-    manifest: dict[str, Any]
-
-    def __len__(self) -> int:
-        return int(self.initial_pose.shape[0])
-
-    @property
-    def push_start(self) -> torch.Tensor:
-        """``[N, 7]`` end-effector start pose in the object frame."""
-        return self.push[:, :7]
-
-    @property
-    def push_end(self) -> torch.Tensor:
-        """``[N, 7]`` end-effector end pose in the object frame."""
-        return self.push[:, 7:]
-
-    def subset(self, index: torch.Tensor) -> PushDataset:
-        """Rows selected by a boolean mask or an index tensor."""
-        parts = {f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "manifest"}
-        return PushDataset(**parts, manifest=self.manifest)
-
-    def to(self, device: torch.device | str) -> PushDataset:
-        """Move every tensor to ``device``."""
-        parts = {
-            f.name: getattr(self, f.name).to(device) for f in fields(self) if f.name != "manifest"
-        }
-        return PushDataset(**parts, manifest=self.manifest)
-
-
 def load_columns(
     directory: str | Path, split: str = "all", *, verify: bool = True
 ) -> tuple[dict[str, NDArray], dict[str, Any]]:
@@ -412,57 +348,6 @@ def load_columns(
         raise DatasetError(f"{root} has no {split} shards")
     shards = [read_shard(root, e, manifest["fingerprint"], verify=verify) for e in chosen]
     return {k: np.concatenate([s[k] for s in shards]) for k in COLUMNS}, manifest
-
-
-def load_dataset(
-    directory: str | Path,
-    split: str = "all",
-    *,
-    dtype: torch.dtype | None = None,
-    include_noops: bool = True,
-    verify: bool = True,
-) -> PushDataset:
-    """Load a complete dataset (or its ``train`` / ``val`` split) as torch tensors.
-
-    Args:
-        directory: the dataset directory.
-        split: ``"all"``, ``"train"`` or ``"val"`` (by the manifest's shard split).
-        dtype: floating dtype of poses and heights (default ``torch.float32``).
-        include_noops: keep the synthetic no-op rows.
-        verify: check every shard's sha256 against the manifest.
-
-    Raises:
-        DatasetError: for an incomplete dataset or a corrupt/foreign shard (named).
-        ValueError: for an unknown split.
-    """
-    import torch
-
-    cols, manifest = load_columns(directory, split, verify=verify)
-    if not include_noops:
-        keep = ~cols["noop"]
-        cols = {k: v[keep] for k, v in cols.items()}
-    fdt = torch.float32 if dtype is None else dtype
-
-    def f(name: str) -> torch.Tensor:
-        return torch.from_numpy(cols[name]).to(fdt)
-
-    def i(name: str) -> torch.Tensor:
-        return torch.from_numpy(cols[name].astype(np.int64))
-
-    return PushDataset(
-        initial_pose=f("initial_pose"),
-        push=torch.cat([f("push_start"), f("push_end")], dim=1),
-        final_pose=f("final_pose"),
-        noop=torch.from_numpy(cols["noop"].copy()),
-        push_height=f("push_height"),
-        initial_resting=i("initial_resting"),
-        final_resting=i("final_resting"),
-        settled=torch.from_numpy(cols["settled"].copy()),
-        seed=i("seed"),
-        push_index=i("push_index"),
-        variant=i("variant"),
-        manifest=manifest,
-    )
 
 
 def stale_temp_files(directory: Path) -> list[Path]:

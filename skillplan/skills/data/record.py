@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from skillplan.skills.data.dataset import load_dataset
+from skillplan.skills.data.loader import load_dataset
 from skillplan.skills.data.simulate import dataset_scene
 from skillplan.skills.objects.geometry import ObjectGeometry
 from skillplan.skills.objects.poses import quat_to_matrix

@@ -11,7 +11,9 @@ a corrupted one; retraining with the card's command writes a new card.
 
 :func:`save_model` writes the card first and the weights second (each atomically),
 so a checkpoint never exists without its card; a kill between the two leaves a
-card whose checksum the old (or missing) weights fail, which loading reports.
+card whose checksum the old (or missing) weights fail, which loading reports. The
+header is written with its keys sorted (:func:`canonical_header`): safetensors lays the
+metadata out in a per-process hash order, which would give one model two checksums.
 """
 
 from __future__ import annotations
@@ -34,7 +36,28 @@ from skillplan.skills.model.networks import (
     build_model,
 )
 
-__all__ = ["CHECKPOINT_FORMAT", "card_path", "load_model", "read_card", "save_model"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "canonical_header",
+    "card_path",
+    "load_model",
+    "read_card",
+    "save_model",
+]
+
+
+def canonical_header(data: bytes) -> bytes:
+    """The same safetensors file with its JSON header's keys sorted (metadata included).
+
+    The header (8-byte little-endian length, JSON, space padding to 8 bytes) is re-written
+    compact with sorted keys; the tensor bytes and their offsets are untouched, so the file
+    loads to the same tensors and metadata and its bytes depend on the contents only.
+    """
+    size = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8 : 8 + size])
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)
+    return len(text).to_bytes(8, "little") + text + data[8 + size :]
 
 
 def save_model(
@@ -54,7 +77,7 @@ def save_model(
 
     tensors = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
     metadata = {"format": CHECKPOINT_FORMAT, "spec": json.dumps(asdict(model.spec))}
-    data = save(tensors, metadata=metadata)
+    data = canonical_header(save(tensors, metadata=metadata))
     body = (
         card
         if card is not None

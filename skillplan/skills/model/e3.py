@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from skillplan.skills.data.dataset import PushDataset
+from skillplan.skills.data.loader import PushDataset
 from skillplan.skills.model import se3
 from skillplan.skills.model.networks import MixtureDensityNetwork, PointRegressor
 from skillplan.skills.objects.geometry import ObjectGeometry, RestingPose, classify_poses

@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 import torch
 from tqdm.auto import tqdm
 
-from skillplan.skills.data.dataset import DatasetError, PushDataset, load_dataset
+from skillplan.skills.data.dataset import DatasetError
+from skillplan.skills.data.loader import PushDataset, load_dataset
 from skillplan.skills.model.networks import (
     MixtureDensityNetwork,
     ModelSpec,
