@@ -20,11 +20,11 @@ from skillplan.skills.data.dataset import (
     COLUMNS,
     MANIFEST,
     DatasetError,
-    load_dataset,
     read_manifest,
     read_shard,
     verify_dataset,
 )
+from skillplan.skills.data.loader import load_dataset
 from skillplan.skills.data.simulate import replay
 from skillplan.skills.sim.scene import SceneConfig
 

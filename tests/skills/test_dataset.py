@@ -15,13 +15,13 @@ from skillplan.skills.data.dataset import (
     COLUMNS,
     MANIFEST,
     DatasetError,
-    load_dataset,
     manifest_digest,
     read_manifest,
     read_shard,
     shard_split,
     verify_dataset,
 )
+from skillplan.skills.data.loader import load_dataset
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 SPEC = CollectSpec(pushes=24, seed=5, shard_size=4)
