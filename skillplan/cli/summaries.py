@@ -6,9 +6,11 @@ summary). Each function takes the report a command emits and returns its lines.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
-Report = dict[str, Any]
+ReportKeys = Mapping[str, Any]
+"""A report read as keys: a :class:`~skillplan.report.Report`, or its JSON read back."""
 
 
 def _g(value: Any, digits: int = 3) -> str:
@@ -24,7 +26,7 @@ def _point(xy: Any) -> str:
     return "(" + ", ".join(f"{v:.2f}" for v in xy) + ")"
 
 
-def solve(report: Report) -> list[str]:
+def solve(report: ReportKeys) -> list[str]:
     """Scene, plan (one line per push), predicted and executed success, acceptance, times."""
     steps = report["steps"]
     verdict = "accepted" if report["accepted"] else "NOT accepted"
@@ -54,7 +56,7 @@ def solve(report: Report) -> list[str]:
     return lines
 
 
-def ball(report: Report) -> list[str]:
+def ball(report: ReportKeys) -> list[str]:
     """KL of the rollouts' fit to the goal against the paper's, terminal mean, times."""
     return [
         f"ball, objective {report['objective']}: KL(fit || goal) = {_g(report['kl_to_goal'])} "
@@ -68,7 +70,7 @@ def ball(report: Report) -> list[str]:
     ]
 
 
-def dubins(report: Report) -> list[str]:
+def dubins(report: ReportKeys) -> list[str]:
     """Goal, projection, feasibility, goal probability, route, times."""
     feasible = "feasible" if report["feasible"] else "NOT feasible"
     reached = "goal reached" if report["goal_reached"] else "goal NOT reached"
@@ -82,7 +84,7 @@ def dubins(report: Report) -> list[str]:
     ]
 
 
-def intercept(report: Report) -> list[str]:
+def intercept(report: ReportKeys) -> list[str]:
     """One run: intercept step and distances; a study over seeds: the counts."""
     if "seeds" in report:
         n = len(report["seeds"])
@@ -108,7 +110,7 @@ def intercept(report: Report) -> list[str]:
     ]
 
 
-def arm(report: Report) -> list[str]:
+def arm(report: ReportKeys) -> list[str]:
     """The reachability study's means against the paper's, the planner's median time."""
     paper, config = report["paper"], report["config"]
 
@@ -129,7 +131,7 @@ def arm(report: Report) -> list[str]:
     ]
 
 
-def collect(report: Report) -> list[str]:
+def collect(report: ReportKeys) -> list[str]:
     """Pushes, rows, shards, rate, where."""
     resumed = f", {report['resumed_shards']} shard(s) resumed" if report["resumed_shards"] else ""
     return [
@@ -141,7 +143,7 @@ def collect(report: Report) -> list[str]:
     ]
 
 
-def train(report: Report) -> list[str]:
+def train(report: ReportKeys) -> list[str]:
     """Model, validation NLL (or loss), epochs, time, where the checkpoint went."""
     metrics = report["metrics"]
     score = (
@@ -157,7 +159,7 @@ def train(report: Report) -> list[str]:
     ]
 
 
-def timings(report: Report, name: str = "") -> list[str]:
+def timings(report: ReportKeys, name: str = "") -> list[str]:
     """A benchmark: one line per measured part (nested parts dotted) with its numbers and
     labels; lists are left to the report."""
     here = [
@@ -172,7 +174,7 @@ def timings(report: Report, name: str = "") -> list[str]:
     return lines
 
 
-def startup(report: Report) -> list[str]:
+def startup(report: ReportKeys) -> list[str]:
     """``bench cli``: a table of the cases' median times (and ``--before``'s), the maxima."""
     before = report["before"] is not None
     columns = ["command", "exit", *(["before (s)", "now (s)", "ratio"] if before else ["s"])]

@@ -34,7 +34,9 @@ from typing import Any
 
 from skillplan._paths import DEFAULT_MODEL
 from skillplan.backend import check_backend, ray_map, ray_runtime
+from skillplan.report import Report
 from skillplan.reproduce.rows import (
+    ReportKeys,
     arm_rows,
     ball_rows,
     ball_summary,
@@ -48,8 +50,7 @@ from skillplan.reproduce.table import Row, markdown_table
 __all__ = ["EXPERIMENTS", "SUMMARIES", "Row", "Run", "markdown_table", "plan_runs", "reproduce"]
 
 EXPERIMENTS = ("dubins", "ball", "intercept", "arm", "e3", "solve")
-Report = dict[str, Any]
-SUMMARIES: dict[tuple[str, ...], Callable[[dict[str, Report]], list[Row]]] = {
+SUMMARIES: dict[tuple[str, ...], Callable[[dict[str, ReportKeys]], list[Row]]] = {
     ("ball/kl", "ball/ce", "ball/deterministic"): ball_summary,
 }
 """Rows across runs, added when all their runs ran and succeeded."""
@@ -71,8 +72,8 @@ class Run:
     experiment: str
     name: str
     args: tuple[str, ...]
-    execute: Callable[[int], Report] = field(repr=False, compare=False)
-    rows: Callable[[Report], list[Row]] = field(repr=False, compare=False)
+    execute: Callable[[int], ReportKeys] = field(repr=False, compare=False)
+    rows: Callable[[ReportKeys], list[Row]] = field(repr=False, compare=False)
 
     def command(self, seed: int) -> str | None:
         """The equivalent shell command, or ``None`` for a run that reads a file."""
@@ -108,7 +109,7 @@ def _dubins(quick: bool) -> list[Run]:
         config = (Config.reduced if quick else Config)(**settings)
         args = ["plan", "dubins", *_flags(settings)] + (["--reduced"] if quick else [])
 
-        def execute(seed: int, config: Config = config) -> Report:
+        def execute(seed: int, config: Config = config) -> ReportKeys:
             from skillplan.tasks import dubins
 
             return dubins.run(config, seed=seed)
@@ -126,7 +127,7 @@ def _ball(quick: bool) -> list[Run]:
         args = ["plan", "ball", "--objective", objective, "--rollouts", "500", "--no-progress"]
         args += ["--reduced"] if quick else []
 
-        def execute(seed: int, config: Config = config) -> Report:
+        def execute(seed: int, config: Config = config) -> ReportKeys:
             from skillplan.tasks import ball
 
             return ball.run(config, seed=seed)
@@ -143,7 +144,7 @@ def _intercept(quick: bool) -> list[Run]:
     args = ["plan", "intercept", "--seeds", str(seeds), "--no-progress"]
     args += ["--reduced"] if quick else []
 
-    def execute(seed: int) -> Report:
+    def execute(seed: int) -> ReportKeys:
         from skillplan.tasks import intercept
 
         return intercept.study(config, range(seed, seed + seeds))
@@ -161,7 +162,7 @@ def _arm(quick: bool) -> list[Run]:
         poses, trials, samples = Config.object_poses, Config.trials, Config.goal_samples
         iterations, num_samples, restarts = planner.iterations, planner.num_samples, ik.restarts
 
-    def execute(seed: int) -> Report:
+    def execute(seed: int) -> ReportKeys:
         from skillplan.tasks import arm
 
         config = Config(  # built here: checking it loads the robot (torch)
@@ -181,7 +182,7 @@ def _arm(quick: bool) -> list[Run]:
 def _e3(model: Path) -> list[Run]:
     from skillplan.skills.model.card import read_card
 
-    def execute(seed: int) -> Report:
+    def execute(seed: int) -> ReportKeys:
         return read_card(model)
 
     return [Run("e3", "e3/card", (), execute, e3_rows)]
@@ -201,7 +202,7 @@ def _solve(quick: bool, model: Path) -> list[Run]:
         args += ["--reduced"] if quick else []
         args += [] if model == DEFAULT_MODEL else ["--model", str(model)]
 
-        def execute(seed: int, scene: str = scene) -> Report:
+        def execute(seed: int, scene: str = scene) -> ReportKeys:
             from skillplan.skills.plan.solve import solve
 
             return solve(scene, model, config, execute=executions, seed=seed)
@@ -242,7 +243,7 @@ def _select(runs: list[Run], only: Sequence[str]) -> list[Run]:
 
 
 _RUN_ERRORS = (ValueError, RuntimeError, OSError, KeyError)
-Outcome = tuple[Report, str | None, float]
+Outcome = tuple[ReportKeys, str | None, float]
 """A run's report (empty if it failed), its error (``"Type: message"``) and wall time."""
 
 
@@ -321,7 +322,7 @@ def reproduce(
     runs = _select(plan_runs(quick, model), only)
     rows: list[Row] = []
     records: list[dict[str, Any]] = []
-    reports: dict[str, Report] = {}
+    reports: dict[str, ReportKeys] = {}
     outcomes = _outcomes(runs, quick, model, seed, backend, workers, address, progress)
     for run in runs:
         report, error, wall_time = outcomes[run.name]
@@ -355,14 +356,16 @@ def reproduce(
                 row.seed = seed
             last = max(i for i, r in enumerate(rows) if r.experiment == extra[0].experiment)
             rows[last + 1 : last + 1] = extra  # after the experiment's own rows
-    return {
-        "rows": [asdict(r) for r in rows],
-        "runs": records,
-        "failed": [r["name"] for r in records if r["error"]],
-        "quick": quick,
-        "backend": backend,
-        "seed": seed,
-        "only": list(only),
-        "model": None if model is None else str(model),
-        "wall_time_s": time.perf_counter() - start,
-    }
+    return Report(
+        {
+            "rows": [asdict(r) for r in rows],
+            "runs": records,
+            "failed": [r["name"] for r in records if r["error"]],
+            "quick": quick,
+            "backend": backend,
+            "seed": seed,
+            "only": list(only),
+            "model": None if model is None else str(model),
+            "wall_time_s": time.perf_counter() - start,
+        }
+    )

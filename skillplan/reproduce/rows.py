@@ -9,7 +9,7 @@ stated outcomes, quoted here with their section and figure.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from skillplan.reproduce.table import Row, lookup
@@ -24,8 +24,9 @@ __all__ = [
     "solve_rows",
 ]
 
-Report = dict[str, Any]
-RowsFn = Callable[[Report], list[Row]]
+ReportKeys = Mapping[str, Any]
+"""A report read as keys: a :class:`~skillplan.report.Report`, or its JSON read back."""
+RowsFn = Callable[[ReportKeys], list[Row]]
 
 _DUBINS = {
     "uniform": ("reaches the goal box, collision-free", "Sec. 8.1, Fig. 2a"),
@@ -64,7 +65,7 @@ def _pct(value: Any) -> str:
     return "n/a" if value is None else f"{100 * value:.0f} %"
 
 
-def _values(report: Report, *paths: str) -> dict[str, Any]:
+def _values(report: ReportKeys, *paths: str) -> dict[str, Any]:
     return {p: lookup(report, p) for p in paths}
 
 
@@ -72,7 +73,7 @@ def dubins_rows(case: str) -> RowsFn:
     """Rows of one Dubins plan: goal reached and collision-free; the route of Dirac plans."""
     paper, source = _DUBINS[case]
 
-    def rows(r: Report) -> list[Row]:
+    def rows(r: ReportKeys) -> list[Row]:
         beta = f", beta {r['beta']:g}" if r["beta"] != 2.0 else ""
         if r["goal"] == "gmm" and r["projection"] == "I":
             beta += f", seed to mode {r['config']['init_mode']}"
@@ -119,7 +120,7 @@ def dubins_rows(case: str) -> RowsFn:
 def ball_rows(objective: str) -> RowsFn:
     """``KL(fit || goal)`` of one ball objective against the paper's value."""
 
-    def rows(r: Report) -> list[Row]:
+    def rows(r: ReportKeys) -> list[Row]:
         return [
             Row(
                 "ball",
@@ -135,7 +136,7 @@ def ball_rows(objective: str) -> RowsFn:
     return rows
 
 
-def ball_summary(reports: dict[str, Report]) -> list[Row]:
+def ball_summary(reports: dict[str, ReportKeys]) -> list[Row]:
     """The paper's two comparisons across objectives (needs ball/kl, ce, deterministic)."""
     kl, ce, det = (reports[f"ball/{o}"] for o in _ORDERED)
 
@@ -173,7 +174,7 @@ def ball_summary(reports: dict[str, Report]) -> list[Row]:
     ]
 
 
-def intercept_rows(r: Report) -> list[Row]:
+def intercept_rows(r: ReportKeys) -> list[Row]:
     """Intercept counts, tracking after the intercept and collisions over the seeds."""
     n = len(r["seeds"])
     run, source = "intercept/seeds", "Sec. 8.3, Fig. 5"
@@ -210,7 +211,7 @@ def intercept_rows(r: Report) -> list[Row]:
     ]
 
 
-def arm_rows(r: Report) -> list[Row]:
+def arm_rows(r: ReportKeys) -> list[Row]:
     """The reachability study and the planner's success against the paper's Sec. 8.4."""
     p, c = r["paper"], r["config"]
     s, poses, trials = c["goal_samples"], c["object_poses"], c["trials"]
@@ -250,7 +251,7 @@ def arm_rows(r: Report) -> list[Row]:
     ]
 
 
-def e3_rows(card: Report) -> list[Row]:
+def e3_rows(card: ReportKeys) -> list[Row]:
     """The App. E.3 comparison per push class, read from a model card (``card["e3"]``)."""
     model = "regressor" if card["model"] == "regressor" else f"{card['components']}-comp. MDN"
     out = []
@@ -294,7 +295,7 @@ def e3_rows(card: Report) -> list[Row]:
 def solve_rows(scene: str) -> RowsFn:
     """Plan length and executed success of one cabinet scene (Sec. 8.5)."""
 
-    def rows(r: Report) -> list[Row]:
+    def rows(r: ReportKeys) -> list[Row]:
         run = f"solve/{scene}"
         return [
             Row(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,7 +40,7 @@ class Row:
     seed: int | None = None
 
 
-def lookup(report: dict[str, Any], path: str) -> Any:
+def lookup(report: Mapping[str, Any], path: str) -> Any:
     """``report["a"]["b"]`` for ``path = "a.b"``; ``KeyError`` naming the missing key."""
     value: Any = report
     for key in path.split("."):

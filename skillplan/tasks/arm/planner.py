@@ -44,7 +44,7 @@ def reach_problem(
     goal: PoseMixture,
     q0: Tensor,
     table: Table,
-    settings: ArmPlannerConfig,
+    config: ArmPlannerConfig,
     fast: bool = True,
 ) -> Problem:
     """The reach as a :class:`Problem` (sigma-point cross-entropy to ``goal``).
@@ -57,8 +57,8 @@ def reach_problem(
             values to rounding).
     """
     eye = torch.eye(NUM_JOINTS, dtype=robot.dtype)
-    belief = GaussianBelief.from_covariance(q0, settings.initial_joint_std**2 * eye)
-    bound = torch.full((NUM_JOINTS,), settings.max_joint_step, dtype=robot.dtype)
+    belief = GaussianBelief.from_covariance(q0, config.initial_joint_std**2 * eye)
+    bound = torch.full((NUM_JOINTS,), config.max_joint_step, dtype=robot.dtype)
 
     fk = BatchLastFK(robot).positions if fast else lambda q: robot.palm_transform(q)[..., :3, 3]
 
@@ -66,14 +66,14 @@ def reach_problem(
         return (table.height - fk(q)[..., 2]).unsqueeze(-1)
 
     return Problem(
-        ArmDynamics(robot, settings.process_noise_std),
+        ArmDynamics(robot, config.process_noise_std),
         belief,
         goal,
-        settings.horizon,
+        config.horizon,
         goal_map=robot.palm_pose,
         constraints=(StateConstraint(palm_below_table, on="mean", steps="terminal"),),
         action_bounds=(-bound, bound),
-        propagator=(ClampedUnscented if fast else UnscentedTransform)(settings.sigma_beta),
+        propagator=(ClampedUnscented if fast else UnscentedTransform)(config.sigma_beta),
         loss_method="sigma_points",
         goal_log_prob=PalmGoalDensity(robot, goal) if fast else None,
     )
@@ -83,7 +83,7 @@ def seed_sequences(
     robot: KukaIiwa,
     goal: PoseMixture,
     q0: Tensor,
-    settings: ArmPlannerConfig,
+    config: ArmPlannerConfig,
     components: Tensor,
     generator: torch.Generator,
     fast: bool = True,
@@ -94,16 +94,16 @@ def seed_sequences(
         components: ``[K]`` bool, the components whose modes seed.
         fast: IK by :func:`~skillplan.tasks.arm.ik.levenberg_marquardt_fast`.
     """
-    zero = torch.zeros(1, settings.horizon, NUM_JOINTS, dtype=robot.dtype)
+    zero = torch.zeros(1, config.horizon, NUM_JOINTS, dtype=robot.dtype)
     if not bool(components.any()):
         return zero
     modes = goal.components.mode[components]  # [k, 7]
-    restarts = settings.seed_ik_restarts
+    restarts = config.seed_ik_restarts
     ik = solve_ik(robot, modes, generator, restarts=restarts, first_seed=q0, fast=fast)
-    step = ((ik.q - q0) / settings.horizon).clamp(
-        -settings.max_joint_step, settings.max_joint_step
+    step = ((ik.q - q0) / config.horizon).clamp(
+        -config.max_joint_step, config.max_joint_step
     )  # [K, 7]
-    lines = step.unsqueeze(1).expand(-1, settings.horizon, -1)
+    lines = step.unsqueeze(1).expand(-1, config.horizon, -1)
     return torch.cat((zero, lines))
 
 
@@ -112,7 +112,7 @@ def plan_reach(
     goal: PoseMixture,
     q0: Tensor,
     table: Table,
-    settings: ArmPlannerConfig,
+    config: ArmPlannerConfig,
     seed: int,
     components: Tensor | None = None,
     fast: bool = True,
@@ -130,26 +130,26 @@ def plan_reach(
         The best :class:`Plan` over the MPPI runs, and the component whose mode
         seeded it (``-1``: the zero sequence).
     """
-    problem = reach_problem(robot, goal, q0, table, settings, fast)
+    problem = reach_problem(robot, goal, q0, table, config, fast)
     solver = MPPI(
-        num_samples=settings.num_samples,
-        iterations=settings.iterations,
-        init_variance=settings.init_variance,
-        final_variance=settings.final_variance,
-        temperature=settings.temperature,
+        num_samples=config.num_samples,
+        iterations=config.iterations,
+        init_variance=config.init_variance,
+        final_variance=config.final_variance,
+        temperature=config.temperature,
         penalty=1e4,
     )
     k = goal.num_components
-    if settings.seeding == "none":
+    if config.seeding == "none":
         components = torch.zeros(k, dtype=torch.bool)
-    elif settings.seeding == "modes" or components is None:
+    elif config.seeding == "modes" or components is None:
         components = torch.ones(k, dtype=torch.bool)
     generator = seeded_generator(seed)
-    starts = seed_sequences(robot, goal, q0, settings, components, generator, fast)
+    starts = seed_sequences(robot, goal, q0, config, components, generator, fast)
     with torch.no_grad():
         ev = problem.evaluate(problem.clip(starts))
     scores = ev.cost + solver.penalty * ev.constraints.clamp_min(0).sum(-1)
-    order = scores.argsort()[: settings.starts_kept].tolist()
+    order = scores.argsort()[: config.starts_kept].tolist()
     plans = [solver.solve(problem, init=starts[i], seed=seed + j) for j, i in enumerate(order)]
     merits = [p.cost + solver.penalty * p.max_violation for p in plans]
     best = min(range(len(plans)), key=merits.__getitem__)
