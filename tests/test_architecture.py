@@ -263,3 +263,22 @@ def test_the_private_import_check_sees_one():
     reexport = "from skillplan.viz._checks import _lift\n"
     assert _private_imports(reexport, "skillplan.viz", is_init=True) == []
     assert _private_imports(reexport, "skillplan.viz.beliefs", is_init=False)
+
+
+def test_task_packages_export_their_task_modules_names():
+    """Each task package's lazy exports are its ``task`` module's ``__all__``, no more and no
+    fewer, and a name outside them is refused."""
+    import importlib
+
+    import pytest
+
+    from skillplan.tasks import TASKS
+
+    for name in TASKS:
+        package = importlib.import_module(f"skillplan.tasks.{name}")
+        task = importlib.import_module(f"skillplan.tasks.{name}.task")
+        assert sorted(package.__all__) == sorted(task.__all__), name
+        assert dir(package) == sorted(task.__all__)
+        assert package.run is task.run
+        with pytest.raises(AttributeError, match="has no attribute 'nothing'"):
+            package.nothing  # noqa: B018

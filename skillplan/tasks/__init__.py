@@ -16,7 +16,9 @@ Their timings (``skillplan bench plan``) live in :mod:`skillplan.bench.plan`.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from types import ModuleType
+from typing import Any
 
 TASKS = ("dubins", "ball", "intercept", "arm")
 
@@ -31,3 +33,21 @@ def check_task(name: str) -> str:
 def get_task(name: str) -> ModuleType:
     """Import a task module by registry name."""
     return importlib.import_module(f"skillplan.tasks.{check_task(name)}")
+
+
+def task_exports(
+    package: str, names: list[str]
+) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
+    """A task package's ``__getattr__`` and ``__dir__`` (PEP 562): ``names`` are read from its
+    ``task`` module on first use, so that importing the package or its light ``config``
+    does not load torch; any other name is refused without importing anything."""
+
+    def getattr_(name: str) -> Any:
+        if name in names:
+            return getattr(importlib.import_module(f"{package}.task"), name)
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    def dir_() -> list[str]:
+        return sorted(names)
+
+    return getattr_, dir_

@@ -6,10 +6,7 @@ use (``arm.run(arm.Config())``), so that importing the light
 dynamics, goal, ik, kinematics, planner, study, task, viz.
 """
 
-from __future__ import annotations
-
-import importlib
-from typing import Any
+from skillplan.tasks import task_exports
 
 __all__ = [
     "PAPER",
@@ -24,12 +21,4 @@ __all__ = [
     "run",
 ]
 
-
-def __getattr__(name: str) -> Any:
-    if name in __all__:
-        return getattr(importlib.import_module("skillplan.tasks.arm.task"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = task_exports(__name__, __all__)

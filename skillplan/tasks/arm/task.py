@@ -47,13 +47,15 @@ from skillplan.backend import check_backend, fan_out
 from skillplan.devices import check_recording, on_device, seeded_generator
 from skillplan.distributions import PoseMixture
 from skillplan.report import Report
-from skillplan.tasks.arm.config import SEEDINGS as SEEDINGS
-from skillplan.tasks.arm.config import START_CONFIG as START_CONFIG
-from skillplan.tasks.arm.config import SUGAR_BOX_DIMS as SUGAR_BOX_DIMS
-from skillplan.tasks.arm.config import ArmPlannerConfig as ArmPlannerConfig
-from skillplan.tasks.arm.config import Config as Config
-from skillplan.tasks.arm.config import IKConfig as IKConfig
-from skillplan.tasks.arm.config import Table as Table
+from skillplan.tasks.arm.config import (
+    SEEDINGS,
+    START_CONFIG,
+    SUGAR_BOX_DIMS,
+    ArmPlannerConfig,
+    Config,
+    IKConfig,
+    Table,
+)
 from skillplan.tasks.arm.goal import grasp_mixture, random_object_poses
 from skillplan.tasks.arm.kinematics import PALM_OFFSET, KukaIiwa
 from skillplan.tasks.arm.planner import (
@@ -62,6 +64,19 @@ from skillplan.tasks.arm.planner import (
     plan_reach,
 )
 from skillplan.tasks.arm.study import Reachability, reachability_study
+
+__all__ = [
+    "PAPER",
+    "SEEDINGS",
+    "START_CONFIG",
+    "SUGAR_BOX_DIMS",
+    "ArmPlannerConfig",
+    "Config",
+    "IKConfig",
+    "Table",
+    "plan_trial",
+    "run",
+]
 
 PAPER = {
     "unreachable_samples_mean": 39.53,

@@ -6,10 +6,7 @@ use (``dubins.run(dubins.Config())``), so that importing the light
 map, problem, task, world.
 """
 
-from __future__ import annotations
-
-import importlib
-from typing import Any
+from skillplan.tasks import task_exports
 
 __all__ = [
     "Config",
@@ -25,12 +22,4 @@ __all__ = [
     "solve",
 ]
 
-
-def __getattr__(name: str) -> Any:
-    if name in __all__:
-        return getattr(importlib.import_module("skillplan.tasks.dubins.task"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = task_exports(__name__, __all__)

@@ -6,19 +6,8 @@ first use (``intercept.run(intercept.Config())``), so that importing the light
 task, viz.
 """
 
-from __future__ import annotations
-
-import importlib
-from typing import Any
+from skillplan.tasks import task_exports
 
 __all__ = ["Config", "Episode", "run", "simulate", "study", "summarize"]
 
-
-def __getattr__(name: str) -> Any:
-    if name in __all__:
-        return getattr(importlib.import_module("skillplan.tasks.intercept.task"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = task_exports(__name__, __all__)
