@@ -9,12 +9,16 @@ Plumbing (layer 0): neither torch nor NumPy at import.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from skillplan.io import atomic_write_json, report_text
 
-__all__ = ["Report"]
+__all__ = ["Report", "ReportKeys"]
+
+ReportKeys = Mapping[str, Any]
+"""A report read as keys: a :class:`Report`, or its JSON read back."""
 
 
 class Report(dict[str, Any]):

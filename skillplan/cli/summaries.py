@@ -6,11 +6,9 @@ summary). Each function takes the report a command emits and returns its lines.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
-ReportKeys = Mapping[str, Any]
-"""A report read as keys: a :class:`~skillplan.report.Report`, or its JSON read back."""
+from skillplan.report import ReportKeys
 
 
 def _g(value: Any, digits: int = 3) -> str:

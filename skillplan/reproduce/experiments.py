@@ -34,9 +34,8 @@ from typing import Any
 
 from skillplan._paths import DEFAULT_MODEL
 from skillplan.backend import check_backend, ray_map, ray_runtime
-from skillplan.report import Report
+from skillplan.report import Report, ReportKeys
 from skillplan.reproduce.rows import (
-    ReportKeys,
     arm_rows,
     ball_rows,
     ball_summary,

@@ -9,9 +9,10 @@ stated outcomes, quoted here with their section and figure.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
+from skillplan.report import ReportKeys
 from skillplan.reproduce.table import Row, lookup
 
 __all__ = [
@@ -24,8 +25,6 @@ __all__ = [
     "solve_rows",
 ]
 
-ReportKeys = Mapping[str, Any]
-"""A report read as keys: a :class:`~skillplan.report.Report`, or its JSON read back."""
 RowsFn = Callable[[ReportKeys], list[Row]]
 
 _DUBINS = {
